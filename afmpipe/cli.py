@@ -1,0 +1,76 @@
+"""The ``afmpipe`` command: parse, call the API, print.
+
+Exit codes: 0 success; 1 the run finished but some input was rejected; 2 an error stopped it.
+A data problem is one line on stderr (``--debug`` adds the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+
+from . import __version__
+from .errors import AfmpipeError
+
+EXIT_OK = 0
+EXIT_REJECTED = 1
+EXIT_ERROR = 2
+
+Command = Callable[[argparse.Namespace], int]
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from .store import list_groups, open_store
+
+    tree = open_store(args.store)
+    for group in list_groups(tree):
+        ds = tree[group].to_dataset(inherit=False)
+        dims = ", ".join(f"{k}={v}" for k, v in ds.sizes.items())
+        print(f"{group}  ({dims})  {len(ds.data_vars)} variables")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser; each subcommand sets ``func``."""
+    parser = argparse.ArgumentParser(
+        prog="afmpipe",
+        description="AFM force curves and RH logs -> pull-off forces, the humidity law, reports.",
+    )
+    parser.add_argument("--version", action="version", version=f"afmpipe {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("info", help="list the groups of a store")
+    p.add_argument("store", help="path of the store (.nc)")
+    p.set_defaults(func=_cmd_info)
+
+    return parser
+
+
+def run_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None, prog: str) -> int:
+    """Parse ``argv``, run the chosen command, turn data errors into one line and an exit code."""
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return EXIT_ERROR
+    try:
+        return int(args.func(args) or 0)
+    except AfmpipeError as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"{prog}: error: {exc.one_line()}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``afmpipe``."""
+    return run_cli(build_parser(), argv, "afmpipe")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

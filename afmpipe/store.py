@@ -1,0 +1,373 @@
+"""The study store: one netCDF4 file, read as an :class:`xarray.DataTree` (SPEC section 7).
+
+Groups (written by the steps that own them)::
+
+    /quasi_static/force_curves   raw curves (compressed)
+    /quasi_static/curves         one row per curve: f_crit, rh, plateau, quality...
+    /quasi_static/rh_log         the cleaned RH/T log
+    /quasi_static/rh_law         the fitted humidity law
+    /quasi_static/rejected       files that could not be read, and why
+    /impact/<name>               one impact sweep each
+
+Guarantees
+----------
+* Writing one group leaves every other group's stored content (values, dtypes, attributes,
+  encoding) exactly as it was: other groups are carried over undecoded.
+* Writes are atomic: the new file is written to a temporary file in the same folder, fsynced,
+  then renamed over the old one; a killed writer leaves the previous store as it was.
+* One writer at a time: an exclusive lock on ``<store>.lock``; a second writer gets
+  :class:`~afmpipe.errors.StoreLockedError` naming the process that holds it.
+* Provenance: every written group carries the software version, the git commit when available,
+  the parameters and the inputs' sha256 (as JSON strings), and the UTC time of writing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import hashlib
+import json
+import os
+import subprocess
+import tempfile
+from collections.abc import Iterator, Mapping
+from datetime import UTC, datetime
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from .errors import StoreError, StoreLockedError
+
+__all__ = [
+    "open_store",
+    "read_group",
+    "write_group",
+    "write_groups",
+    "list_groups",
+    "store_lock",
+    "provenance",
+    "sha256_file",
+    "software_version",
+]
+
+_TIME_UNITS = "nanoseconds since 1970-01-01T00:00:00"
+_COMPRESS_MIN_SIZE = 256
+
+
+def software_version() -> str:
+    """The installed afmpipe version."""
+    from . import __version__
+
+    return __version__
+
+
+@lru_cache(maxsize=1)
+def _git_commit() -> str:
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out + ("-dirty" if dirty else "")
+
+
+def sha256_file(path: str | os.PathLike[str], chunk: int = 1 << 20) -> str:
+    """sha256 of a file's bytes (read-only, streamed)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.generic,)):
+        return obj.item()
+    if isinstance(obj, (Path, datetime)):
+        return str(obj)
+    return obj
+
+
+def provenance(
+    parameters: Mapping[str, Any] | None = None,
+    inputs: Mapping[str, str] | None = None,
+) -> dict[str, str]:
+    """Provenance attributes for a group.
+
+    Parameters
+    ----------
+    parameters
+        The parameters that produced the group (SI values), stored as JSON.
+    inputs
+        Input file name -> sha256, stored as JSON.
+    """
+    return {
+        "software": "afmpipe",
+        "software_version": software_version(),
+        "git_commit": _git_commit(),
+        "parameters": json.dumps(_jsonable(parameters or {}), sort_keys=True),
+        "inputs_sha256": json.dumps(dict(sorted((inputs or {}).items()))),
+        "written_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+    }
+
+
+def _normalize_group(group: str) -> str:
+    parts = [p for p in group.strip().split("/") if p]
+    if not parts:
+        raise StoreError("the root group cannot be written; name a group such as /impact/sweep")
+    return "/" + "/".join(parts)
+
+
+def _clean_attrs(attrs: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """netCDF attributes: strings, numbers, 1-d numeric arrays; bools become ints, dicts JSON."""
+    out: dict[str, Any] = {}
+    for k, v in attrs.items():
+        if isinstance(v, (bool, np.bool_)):
+            v = int(v)
+        elif isinstance(v, Mapping) or (isinstance(v, (list, tuple)) and any(isinstance(x, str) for x in v)):
+            v = json.dumps(_jsonable(v))
+        elif v is None:
+            v = "None"
+        elif isinstance(v, (list, tuple)):
+            v = np.asarray(v)
+        elif isinstance(v, Path):
+            v = str(v)
+        out[str(k)] = v
+    return out
+
+
+def _prepare(ds: xr.Dataset, group: str) -> xr.Dataset:
+    """Attributes made storable and an encoding chosen for every variable of a new group."""
+    ds = ds.copy()
+    ds.attrs = _clean_attrs(ds.attrs, group)
+    for name, var in ds.variables.items():
+        var.attrs = _clean_attrs(var.attrs, f"{group}/{name}")
+        enc = {
+            k: v
+            for k, v in var.encoding.items()
+            if k in ("zlib", "complevel", "shuffle", "chunksizes", "dtype", "units", "_FillValue")
+        }
+        kind = var.dtype.kind
+        if kind == "M":
+            enc.setdefault("units", _TIME_UNITS)
+            enc.setdefault("dtype", "int64")
+            enc.setdefault("calendar", "proleptic_gregorian")
+        elif kind == "m":
+            enc.setdefault("units", "nanoseconds")
+            enc.setdefault("dtype", "int64")
+        elif kind == "O" or kind == "U":
+            # variable-length UTF-8 strings round-trip as str
+            enc.pop("dtype", None)
+        elif kind in "fiub" and var.size >= _COMPRESS_MIN_SIZE:
+            enc.setdefault("zlib", True)
+            enc.setdefault("complevel", 4)
+            enc.setdefault("shuffle", True)
+        var.encoding = enc
+    return ds
+
+
+@contextlib.contextmanager
+def store_lock(path: str | os.PathLike[str]) -> Iterator[None]:
+    """Hold the store's exclusive writer lock (``<path>.lock``), or raise at once.
+
+    Raises
+    ------
+    StoreLockedError
+        If another process holds it; the message names that process.
+    """
+    path = Path(path)
+    lock_path = path.with_name(path.name + ".lock")
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+            raise StoreLockedError(
+                f"the store is being written by {holder}",
+                path=path,
+                hint="wait for that run to finish (or stop it), then run again",
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} since {datetime.now(UTC):%Y-%m-%d %H:%M:%SZ}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # closing releases the flock; a killed process releases it too
+
+
+def _open_raw(path: Path) -> xr.DataTree | None:
+    """The stored tree with nothing decoded (values exactly as on disk), in memory."""
+    if not path.exists():
+        return None
+    try:
+        with xr.open_datatree(
+            path,
+            engine="netcdf4",
+            decode_cf=False,
+            mask_and_scale=False,
+            decode_times=False,
+            decode_timedelta=False,
+        ) as tree:
+            return tree.load()
+    except (OSError, ValueError, KeyError) as exc:
+        raise StoreError(
+            f"cannot read the store ({exc})",
+            hint="it is not a netCDF4 file written by afmpipe; choose another --store path",
+            path=path,
+        ) from None
+
+
+def _fsync_dir(directory: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def write_groups(
+    path: str | os.PathLike[str],
+    groups: Mapping[str, xr.Dataset],
+    *,
+    parameters: Mapping[str, Any] | None = None,
+    inputs: Mapping[str, str] | None = None,
+    remove: tuple[str, ...] = (),
+) -> None:
+    """Write (replace) several groups at once, atomically, leaving all others as they were.
+
+    Parameters
+    ----------
+    path
+        The store file (created with its folder if absent).
+    groups
+        Group path (``"/quasi_static/curves"``) -> Dataset. A group's children are kept.
+    parameters, inputs
+        Provenance (see :func:`provenance`), added to each written group's attributes.
+    remove
+        Groups to delete (their children too).
+
+    Raises
+    ------
+    StoreLockedError
+        If another writer holds the lock.
+    StoreError
+        If the existing file is not a store, or the write fails (the old file is then unchanged).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    prov = provenance(parameters, inputs)
+    new = {_normalize_group(g): ds for g, ds in groups.items()}
+    drop = tuple(_normalize_group(g) for g in remove)
+    with store_lock(path):
+        old = _open_raw(path)
+        nodes: dict[str, xr.Dataset] = {}
+        if old is not None:
+            for node in old.subtree:
+                p = node.path
+                if p == "/" or p in new or any(p == d or p.startswith(d + "/") for d in drop):
+                    continue
+                nodes[p] = node.to_dataset(inherit=False)
+        for g, ds in new.items():
+            ds = _prepare(ds, g)
+            ds.attrs.update({k: v for k, v in prov.items() if k not in ds.attrs or k == "written_utc"})
+            nodes[g] = ds
+        root = xr.Dataset(attrs={"title": "afmpipe study store", "Conventions": "CF-1.10"})
+        tree = xr.DataTree.from_dict({"/": root, **dict(sorted(nodes.items()))})
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        try:
+            tree.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+            with open(tmp, "rb+") as fh:
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+            _fsync_dir(path.parent)
+        except Exception as exc:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            if isinstance(exc, StoreError):
+                raise
+            raise StoreError(
+                f"writing the store failed ({exc}); the previous file is unchanged", path=path
+            ) from exc
+    _remove_stale_temporaries(path)
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    """Temporaries of killed writers (``.<name>.*.tmp``), removed once we hold no lock."""
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        try:
+            with store_lock(path):
+                tmp.unlink(missing_ok=True)
+        except (StoreLockedError, OSError):
+            return
+
+
+def write_group(path: str | os.PathLike[str], group: str, ds: xr.Dataset, **kwargs: Any) -> None:
+    """Write one group; see :func:`write_groups`."""
+    write_groups(path, {group: ds}, **kwargs)
+
+
+def open_store(path: str | os.PathLike[str]) -> xr.DataTree:
+    """The whole store, decoded, loaded into memory (the file is closed again).
+
+    Raises
+    ------
+    StoreError
+        If there is no store at ``path`` or it cannot be read.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise StoreError("no store here", path=path, hint="run `afmpipe run SESSION --store PATH` first")
+    try:
+        with xr.open_datatree(path, engine="netcdf4") as tree:
+            return tree.load()
+    except (OSError, ValueError, KeyError) as exc:
+        raise StoreError(f"cannot read the store ({exc})", path=path) from None
+
+
+def read_group(path: str | os.PathLike[str], group: str) -> xr.Dataset:
+    """One group of the store as a Dataset, loaded into memory.
+
+    Raises
+    ------
+    StoreError
+        If the group is absent (the message lists the groups present).
+    """
+    group = _normalize_group(group)
+    tree = open_store(path)
+    try:
+        return tree[group].to_dataset(inherit=False)
+    except KeyError:
+        present = ", ".join(list_groups(tree)) or "none"
+        raise StoreError(f"no group {group} (groups present: {present})", path=path) from None
+
+
+def list_groups(tree: xr.DataTree) -> list[str]:
+    """Paths of the groups that hold variables."""
+    return [n.path for n in tree.subtree if n.path != "/" and (n.data_vars or n.coords)]

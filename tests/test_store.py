@@ -1,0 +1,223 @@
+"""The store: exact round trips, group updates that leave the rest alone, atomicity, the lock."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+
+from afmpipe.errors import StoreError, StoreLockedError
+from afmpipe.store import open_store, read_group, store_lock, write_group, write_groups
+
+
+def curves_ds(n=5, seed=0):
+    rng = np.random.default_rng(seed)
+    times = pd.to_datetime(
+        [
+            "2024-03-31T00:59:59.123456789",
+            "2024-03-31T01:00:00",
+            "NaT",
+            "2024-10-27T01:30:00.5",
+            "2025-01-01",
+        ],
+        format="ISO8601",
+    ).values[:n]
+    return xr.Dataset(
+        {
+            "f_crit": ("curve", rng.normal(1e-6, 1e-7, n), {"units": "N", "long_name": "pull-off force"}),
+            "f_crit_err": ("curve", np.r_[np.nan, rng.random(n - 1) * 1e-9], {"units": "N"}),
+            "time": ("curve", times),
+            "plateau": ("curve", np.arange(n, dtype=np.int32)),
+            "flag_low_snr": ("curve", rng.random(n) > 0.5),
+            "file": ("curve", np.array(["a.txt", "dir/ü.txt", "b c.txt", "x", ""][:n], dtype=object)),
+            "quality": ("curve", np.array([0, 1, 2, 4, 255][:n], dtype=np.uint8), {"flag_masks": [1, 2, 4]}),
+        },
+        coords={"curve": np.arange(n)},
+        attrs={"note": "β = 120° <b>", "count": 3, "ratio": 0.5, "ok": True},
+    )
+
+
+def big_ds():
+    return xr.Dataset({"force": (("curve", "sample"), np.random.default_rng(1).normal(size=(4, 1000)))})
+
+
+def test_round_trip_exact(tmp_path):
+    p = tmp_path / "s.nc"
+    ds = curves_ds()
+    write_group(p, "/quasi_static/curves", ds, parameters={"k": 40.0}, inputs={"a.txt": "ab"})
+    back = read_group(p, "quasi_static/curves")
+    for name in ds.data_vars:
+        a, b = ds[name].values, back[name].values
+        if a.dtype.kind == "f":
+            np.testing.assert_array_equal(a, b)  # bit-exact, NaN where NaN
+        elif a.dtype.kind == "M":
+            assert b.dtype.kind == "M"
+            np.testing.assert_array_equal(a.astype("int64"), b.astype("int64"))
+        else:
+            assert list(a) == list(b)
+        assert back[name].dtype.kind == ds[name].dtype.kind or a.dtype.kind == "O"
+    assert back["flag_low_snr"].dtype == bool
+    assert back["quality"].dtype == np.uint8
+    assert back.attrs["note"] == "β = 120° <b>"
+    assert back.attrs["count"] == 3 and back.attrs["ok"] == 1
+    assert json.loads(back.attrs["parameters"]) == {"k": 40.0}
+    assert json.loads(back.attrs["inputs_sha256"]) == {"a.txt": "ab"}
+    assert back.attrs["software_version"]
+    assert back["f_crit"].attrs["units"] == "N"
+    assert list(back["quality"].attrs["flag_masks"]) == [1, 2, 4]
+
+
+def test_readable_with_plain_xarray(tmp_path):
+    p = tmp_path / "s.nc"
+    write_groups(p, {"/quasi_static/curves": curves_ds(), "/impact/sweep_a": big_ds()})
+    tree = xr.open_datatree(p)
+    assert set(tree["quasi_static"].children) == {"curves"}
+    assert tree["impact/sweep_a"]["force"].shape == (4, 1000)
+    tree.close()
+
+
+def raw_groups(p):
+    with xr.open_datatree(p, decode_cf=False, mask_and_scale=False, decode_times=False) as t:
+        t = t.load()
+    return {n.path: n.to_dataset(inherit=False) for n in t.subtree}
+
+
+def test_update_leaves_other_groups_identical(tmp_path):
+    p = tmp_path / "s.nc"
+    write_groups(
+        p,
+        {"/quasi_static/curves": curves_ds(), "/quasi_static/rh_log": big_ds(), "/impact/a": big_ds()},
+    )
+    before = raw_groups(p)
+    write_group(p, "/impact/b", curves_ds(seed=3))
+    write_group(p, "/quasi_static/rh_log", curves_ds(seed=4))
+    after = raw_groups(p)
+    for g in ("/quasi_static/curves", "/impact/a"):
+        assert after[g].identical(before[g]), g
+        for v in after[g].variables:
+            assert after[g][v].dtype == before[g][v].dtype
+    assert "/impact/b" in after
+    assert not after["/quasi_static/rh_log"].identical(before["/quasi_static/rh_log"])
+    # the untouched group kept its compression
+    t = xr.open_datatree(p)
+    assert t["impact/a"]["force"].encoding.get("zlib") is True
+    t.close()
+
+
+def test_remove_group_and_children_kept(tmp_path):
+    p = tmp_path / "s.nc"
+    write_groups(p, {"/impact/a": big_ds(), "/impact/b": big_ds()})
+    write_groups(p, {}, remove=("/impact/a",))
+    tree = open_store(p)
+    assert "a" not in tree["impact"].children and "b" in tree["impact"].children
+
+
+def test_not_a_store(tmp_path):
+    p = tmp_path / "s.nc"
+    p.write_text("hello")
+    with pytest.raises(StoreError, match="cannot read"):
+        write_group(p, "/impact/a", big_ds())
+    assert p.read_text() == "hello"
+    with pytest.raises(StoreError, match="no store"):
+        open_store(tmp_path / "missing.nc")
+    write_group(tmp_path / "ok.nc", "/impact/a", big_ds())
+    with pytest.raises(StoreError, match="groups present: /impact/a"):
+        read_group(tmp_path / "ok.nc", "/impact/zzz")
+
+
+def test_lock_refuses_second_writer(tmp_path):
+    p = tmp_path / "s.nc"
+    write_group(p, "/impact/a", big_ds())
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            textwrap.dedent(f"""
+            import sys, time
+            from afmpipe.store import store_lock
+            with store_lock({str(p)!r}):
+                print("held", flush=True)
+                time.sleep(30)
+        """),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(StoreLockedError) as info:
+            write_group(p, "/impact/b", big_ds())
+        assert f"pid {holder.pid}" in info.value.one_line()
+    finally:
+        holder.kill()
+        holder.wait()
+    # a killed holder releases the lock
+    write_group(p, "/impact/b", big_ds())
+    assert "b" in open_store(p)["impact"].children
+    with store_lock(p):
+        pass
+
+
+KILLER = """
+import os, sys, signal, numpy as np, xarray as xr
+from afmpipe import store
+path = sys.argv[1]
+real = xr.DataTree.to_netcdf
+def dying(self, tmp, *a, **k):
+    real(self, tmp, *a, **k)              # the temporary is fully written...
+    with open(tmp, "r+b") as fh:           # ...then half-overwritten, and we die mid-write
+        fh.seek(os.path.getsize(tmp) // 2); fh.write(b"\\0" * 4096); fh.flush()
+    os.kill(os.getpid(), signal.SIGKILL)
+xr.DataTree.to_netcdf = dying
+store.write_group(path, "/quasi_static/curves", xr.Dataset({"x": ("i", np.zeros(10000))}))
+"""
+
+
+def test_sigkill_mid_write_leaves_previous_store(tmp_path):
+    p = tmp_path / "s.nc"
+    write_groups(p, {"/quasi_static/curves": curves_ds(), "/impact/a": big_ds()})
+    before_bytes = p.read_bytes()
+    before_mtime = os.stat(p).st_mtime_ns
+    proc = subprocess.run([sys.executable, "-c", KILLER, str(p)], capture_output=True)
+    assert proc.returncode == -signal.SIGKILL
+    assert p.read_bytes() == before_bytes and os.stat(p).st_mtime_ns == before_mtime
+    tree = open_store(p)
+    np.testing.assert_array_equal(tree["quasi_static/curves"]["f_crit"].values, curves_ds()["f_crit"].values)
+    # the next writer works, and clears the dead writer's temporary
+    write_group(p, "/impact/b", big_ds())
+    assert not list(tmp_path.glob(".s.nc.*.tmp"))
+
+
+def test_sigkill_at_random_moments(tmp_path):
+    """A real writer killed at several moments: the store is always the old one or the new one."""
+    p = tmp_path / "s.nc"
+    write_group(p, "/impact/a", big_ds())
+    old = p.read_bytes()
+    script = (
+        "import sys, numpy as np, xarray as xr\n"
+        "from afmpipe.store import write_group\n"
+        "write_group(sys.argv[1], '/impact/big', xr.Dataset({'x': (('i','j'), np.random.rand(400, 2000))}))\n"
+    )
+    outcomes = set()
+    for delay in (0.0, 0.3, 0.6, 0.9, 1.2, 1.6):
+        proc = subprocess.Popen([sys.executable, "-c", script, str(p)])
+        time.sleep(delay)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        tree = open_store(p)  # always readable
+        has_big = "big" in tree["impact"].children
+        outcomes.add(has_big)
+        if not has_big:
+            assert p.read_bytes() == old
+        else:
+            assert tree["impact/big"]["x"].shape == (400, 2000)
+    assert False in outcomes  # at least one kill landed before the rename
