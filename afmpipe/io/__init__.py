@@ -1,0 +1,193 @@
+"""Force-curve readers behind one registry that picks the reader by content as well as suffix.
+
+:func:`read_curves` is the entry point: one file -> the force-curve Dataset of :mod:`afmpipe.curves`
+(calibrated, acquisition time in UTC), or a :class:`~afmpipe.errors.FormatError` /
+:class:`~afmpipe.errors.MetadataError` / :class:`~afmpipe.errors.DataError` saying what is wrong.
+
+A reader is a :class:`Reader`: a name (what ``format = ...`` in the manifest selects), the suffixes
+it usually has, a ``sniff(head, suffix)`` test on the file's first bytes, and ``parse(path, data,
+group)`` returning a list of :class:`~afmpipe.io._dataset.RawCurve`. ``parse`` may raise only
+:class:`~afmpipe.errors.AfmpipeError` subclasses (wrap it in :func:`afmpipe.io._util.guard`).
+With ``format = "auto"`` the first reader whose sniff accepts the content wins, in registry order
+(specific formats before generic ones); the suffix is consulted only where content cannot decide.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import xarray as xr
+
+from ..errors import FormatError, ManifestError
+from ._dataset import RawCurve, concat_curves, curves_to_dataset, empty_curves
+
+__all__ = [
+    "Reader",
+    "READERS",
+    "read_curves",
+    "pick_reader",
+    "register",
+    "RawCurve",
+    "curves_to_dataset",
+    "concat_curves",
+    "empty_curves",
+]
+
+HEAD_BYTES = 8192
+
+
+@dataclass(frozen=True)
+class Reader:
+    """A force-curve format.
+
+    Attributes
+    ----------
+    name
+        Reader name, as given by ``format = ...`` in the manifest.
+    suffixes
+        Lower-case file suffixes the format usually has.
+    module
+        Module holding ``sniff`` and the parse function (imported on first use).
+    parse_name
+        Name of the parse function in ``module``: ``(path, data: bytes | None, group) -> list[RawCurve]``.
+    sniff_name
+        Name of the content test in ``module``: ``(head: bytes, suffix: str) -> bool``.
+    needs_bytes
+        Whether ``parse`` wants the file's bytes (text readers) or opens the path itself.
+    """
+
+    name: str
+    suffixes: tuple[str, ...]
+    module: str
+    parse_name: str
+    sniff_name: str = "sniff"
+    needs_bytes: bool = True
+
+    def _mod(self):
+        return importlib.import_module(self.module, __name__)
+
+    def sniff(self, head: bytes, suffix: str) -> bool:
+        """True if the content looks like this format."""
+        try:
+            return bool(getattr(self._mod(), self.sniff_name)(head, suffix))
+        except Exception:  # noqa: BLE001 - a sniffer never decides by crashing
+            return False
+
+    @property
+    def parse(self) -> Callable[..., list[RawCurve]]:
+        """The parse function."""
+        return getattr(self._mod(), self.parse_name)
+
+
+#: name -> Reader, in the order ``auto`` tries them.
+READERS: dict[str, Reader] = {}
+
+
+def register(reader: Reader) -> Reader:
+    """Add a reader to the registry (later registrations of a name replace earlier ones)."""
+    READERS[reader.name] = reader
+    return reader
+
+
+register(Reader("afmtext", (".txt", ".afm", ".dat"), ".afmtext", "parse_afmtext"))
+
+
+def _suffix(path: Path) -> str:
+    name = path.name.lower()
+    for multi in (".jpk-force-map", ".jpk-qi-data", ".jpk-force"):
+        if name.endswith(multi):
+            return multi
+    return path.suffix.lower()
+
+
+def pick_reader(path: str | os.PathLike[str], head: bytes, group=None) -> Reader:
+    """The reader for a file: the manifest's ``format``, else by content, else by suffix.
+
+    Raises
+    ------
+    ManifestError
+        If the manifest names an unknown format.
+    FormatError
+        If no reader recognises the file.
+    """
+    path = Path(path)
+    fmt = getattr(group, "format", "auto") or "auto"
+    if fmt != "auto":
+        if fmt not in READERS:
+            raise ManifestError(
+                f"unknown curve format {fmt!r}",
+                key="curves.format",
+                hint=f"use 'auto' or one of: {', '.join(READERS)}",
+            )
+        return READERS[fmt]
+    if getattr(group, "columns", None) and "columns" in READERS:
+        return READERS["columns"]
+    suffix = _suffix(path)
+    for reader in READERS.values():
+        if reader.sniff(head, suffix):
+            return reader
+    raise FormatError(
+        "not a force-curve format afmpipe recognises",
+        path=path,
+        hint="set format = \"...\" (and columns = {...} for the generic reader) in session.toml; "
+        f"formats: {', '.join(READERS)}",
+    )
+
+
+def read_curves(
+    path: str | os.PathLike[str],
+    group=None,
+    session=None,
+    *,
+    relpath: str | None = None,
+) -> xr.Dataset:
+    """Read one force-curve file into the force-curve Dataset (SPEC section 3).
+
+    Parameters
+    ----------
+    path
+        The file (opened read-only).
+    group
+        Its manifest :class:`~afmpipe.manifest.FileGroup` (format, time zone, clock offset, column map,
+        options), or None for ``auto`` / UTC / no offset.
+    session
+        The :class:`~afmpipe.manifest.Session` whose probe calibration overrides or fills the file's,
+        or None.
+    relpath
+        Name stored in the ``file`` variable (path relative to the session folder); ``path`` by default.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dims ``curve`` x ``sample``, see :mod:`afmpipe.curves`.
+
+    Raises
+    ------
+    FormatError, MetadataError, DataError
+        One line each, naming the file, the line or field, and what to do.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(HEAD_BYTES)
+    except OSError as exc:
+        raise FormatError(f"cannot open the file ({exc.strerror})", path=path) from None
+    reader = pick_reader(path, head, group)
+    data = None
+    if reader.needs_bytes:
+        with open(path, "rb") as fh:
+            data = fh.read()
+        sha = hashlib.sha256(data).hexdigest()
+    else:
+        from ..store import sha256_file
+
+        sha = sha256_file(path)
+    raws = reader.parse(path, data, group)
+    return curves_to_dataset(
+        raws, path=path, fmt=reader.name, group=group, session=session, sha256=sha, relpath=relpath
+    )

@@ -1,0 +1,295 @@
+"""Raw curves (what a format reader parsed) -> the force-curve Dataset of :mod:`afmpipe.curves`.
+
+Every reader parses its file into a list of :class:`RawCurve` (arrays in SI, deflection in its rawest
+unit, the acquisition time as the instrument wrote it) and hands them to :func:`curves_to_dataset`,
+which is the one place where
+
+* the calibration is resolved (file values against the manifest's, per ``probe.calibration``),
+  with the source of each value recorded per curve;
+* the acquisition time is put on UTC (the manifest's time zone and clock offset,
+  :func:`afmpipe.align.instrument_time_to_utc`);
+* curves are padded to one length (NaN, segment -1) and carry their ``length``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from ..curves import SEGMENT_PADDING, SEGMENTS, force_factor
+from ..errors import DataError, MetadataError
+
+__all__ = ["RawCurve", "curves_to_dataset", "concat_curves", "pad_samples", "SEGMENT_NAMES"]
+
+SEGMENT_NAMES = {v: k for k, v in SEGMENTS.items()}
+
+_SAMPLE_ATTRS = {
+    "piezo_height": {"units": "m", "long_name": "piezo height (larger = farther from the sample)"},
+    "force": {"units": "N", "long_name": "force (positive = repulsive)"},
+    "time": {"units": "s", "long_name": "time since the start of the curve"},
+    "segment": {
+        "long_name": "segment",
+        "flag_values": np.array([SEGMENT_PADDING, *SEGMENTS.values()], dtype=np.int8),
+        "flag_meanings": "padding " + " ".join(SEGMENTS),
+    },
+}
+
+
+@dataclass
+class RawCurve:
+    """One curve as parsed from a file, before calibration and time alignment.
+
+    Attributes
+    ----------
+    piezo_height
+        Piezo (z) position [m], larger = farther from the sample.
+    deflection
+        The rawest deflection the file holds, in ``raw_unit``.
+    segment
+        Segment code per sample (:data:`afmpipe.curves.SEGMENTS`).
+    raw_unit
+        ``"V"``, ``"m"`` or ``"N"``.
+    time
+        Time since the curve's start [s], or None.
+    acquired
+        Acquisition time as the file states it: naive = instrument local clock, or tz-aware.
+    spring_constant, sensitivity
+        The file's calibration [N/m], [m/V], None where the file has none.
+    index_in_file
+        Index of the curve in its file (pixel index for maps).
+    grid
+        ``(i, j, x [m], y [m])`` for maps, None otherwise.
+    metadata
+        Anything else of interest from the header (JSON-able).
+    """
+
+    piezo_height: np.ndarray
+    deflection: np.ndarray
+    segment: np.ndarray
+    raw_unit: str
+    time: np.ndarray | None = None
+    acquired: datetime | None = None
+    spring_constant: float | None = None
+    sensitivity: float | None = None
+    index_in_file: int = 0
+    grid: tuple[int, int, float, float] | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+
+def _finite_positive(v: float | None) -> float | None:
+    if v is None:
+        return None
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) and v > 0 else None
+
+
+def _resolve(file_value, manifest_value, mode: str) -> tuple[float, str]:
+    file_value = _finite_positive(file_value)
+    if manifest_value is not None and (mode == "override" or file_value is None):
+        return float(manifest_value), "manifest"
+    if file_value is not None:
+        return file_value, "file"
+    return math.nan, "none"
+
+
+def _check_curve(c: RawCurve, path: str | None, n: int) -> None:
+    for name in ("piezo_height", "deflection", "segment"):
+        arr = getattr(c, name)
+        if arr is None or np.shape(arr) != (n,):
+            raise DataError(
+                f"curve {c.index_in_file}: column {name} has {np.size(arr)} values, expected {n}",
+                path=path,
+                hint="the file is truncated or its columns do not match; re-export it",
+            )
+    if c.time is not None and np.shape(c.time) != (n,):
+        raise DataError(f"curve {c.index_in_file}: time column has the wrong length", path=path)
+    if n == 0:
+        raise DataError(
+            f"curve {c.index_in_file} has no data points", path=path, hint="re-export the curve"
+        )
+    if not np.isfinite(c.deflection).any() or not np.isfinite(c.piezo_height).any():
+        raise DataError(f"curve {c.index_in_file} holds no finite values", path=path)
+    if c.raw_unit not in ("V", "m", "N"):
+        raise DataError(f"unknown raw deflection unit {c.raw_unit!r}", path=path)
+
+
+def curves_to_dataset(
+    raws: Sequence[RawCurve],
+    *,
+    path: str | Path,
+    fmt: str,
+    group=None,
+    session=None,
+    sha256: str = "",
+    relpath: str | None = None,
+) -> xr.Dataset:
+    """Build the force-curve Dataset (schema of :mod:`afmpipe.curves`) from parsed curves.
+
+    Parameters
+    ----------
+    raws
+        The curves of one file.
+    path
+        The file (for error messages).
+    fmt
+        Reader name, stored per curve.
+    group
+        The manifest's :class:`~afmpipe.manifest.FileGroup` (time zone, clock offset), or None (UTC, 0 s).
+    session
+        The :class:`~afmpipe.manifest.Session` (calibration values and mode), or None.
+    sha256
+        The file's sha256, stored per curve.
+    relpath
+        The file name stored per curve (path relative to the session folder); ``path`` by default.
+
+    Raises
+    ------
+    MetadataError
+        If the force cannot be calibrated: the message names the manifest key to add.
+    DataError
+        If a curve is empty or inconsistent.
+    """
+    from ..align import instrument_time_to_utc
+
+    path = str(path)
+    if not raws:
+        raise DataError("the file holds no curves", path=path, hint="check that it is a force-curve export")
+    probe = getattr(session, "probe", None)
+    mode = getattr(probe, "calibration", "override")
+    k_man = getattr(probe, "spring_constant", None)
+    s_man = getattr(probe, "deflection_sensitivity", None)
+    tz = getattr(group, "timezone", "UTC")
+    offset = float(getattr(group, "clock_offset", 0.0) or 0.0)
+
+    lengths = np.array([len(c.piezo_height) for c in raws], dtype=np.int64)
+    for c, n in zip(raws, lengths, strict=True):
+        _check_curve(c, path, int(n))
+    n_curve, n_sample = len(raws), int(lengths.max())
+
+    height = np.full((n_curve, n_sample), np.nan)
+    defl = np.full((n_curve, n_sample), np.nan)
+    seg = np.full((n_curve, n_sample), SEGMENT_PADDING, dtype=np.int8)
+    tm = np.full((n_curve, n_sample), np.nan)
+    k = np.empty(n_curve)
+    s = np.empty(n_curve)
+    k_src = np.empty(n_curve, dtype=object)
+    s_src = np.empty(n_curve, dtype=object)
+    acquired = np.full(n_curve, np.datetime64("NaT", "ns"))
+    raw_unit = np.empty(n_curve, dtype=object)
+    index = np.empty(n_curve, dtype=np.int64)
+    grid_i = np.full(n_curve, -1, dtype=np.int64)
+    grid_j = np.full(n_curve, -1, dtype=np.int64)
+    grid_x = np.full(n_curve, np.nan)
+    grid_y = np.full(n_curve, np.nan)
+    meta = np.empty(n_curve, dtype=object)
+
+    for i, c in enumerate(raws):
+        n = lengths[i]
+        height[i, :n] = c.piezo_height
+        defl[i, :n] = c.deflection
+        seg[i, :n] = c.segment
+        if c.time is not None:
+            tm[i, :n] = c.time
+        k[i], k_src[i] = _resolve(c.spring_constant, k_man, mode)
+        s[i], s_src[i] = _resolve(c.sensitivity, s_man, mode)
+        if c.raw_unit in ("V", "m") and k_src[i] == "none":
+            raise MetadataError(
+                "the file holds no spring constant and the manifest gives none",
+                path=path,
+                key="probe.spring_constant",
+                hint='add to session.toml: [probe] spring_constant = "40 N/m"',
+            )
+        if c.raw_unit == "V" and s_src[i] == "none":
+            raise MetadataError(
+                "the deflection is in volts but neither the file nor the manifest gives the sensitivity",
+                path=path,
+                key="probe.deflection_sensitivity",
+                hint='add to session.toml: [probe] deflection_sensitivity = "50 nm/V"',
+            )
+        if c.acquired is not None:
+            acquired[i] = instrument_time_to_utc(c.acquired, tz, offset)
+        raw_unit[i] = c.raw_unit
+        index[i] = c.index_in_file
+        if c.grid is not None:
+            grid_i[i], grid_j[i], grid_x[i], grid_y[i] = c.grid
+        meta[i] = json.dumps(c.metadata, sort_keys=True, default=str)
+
+    factor = force_factor(raw_unit.astype(str), k, s)
+    force = defl * factor[:, None]
+    name = relpath if relpath is not None else path
+    ds = xr.Dataset(
+        {
+            "piezo_height": (("curve", "sample"), height, dict(_SAMPLE_ATTRS["piezo_height"])),
+            "deflection_raw": (
+                ("curve", "sample"),
+                defl,
+                {"long_name": "raw deflection (unit per curve in raw_unit)", "units_variable": "raw_unit"},
+            ),
+            "force": (("curve", "sample"), force, dict(_SAMPLE_ATTRS["force"])),
+            "segment": (("curve", "sample"), seg, dict(_SAMPLE_ATTRS["segment"])),
+            "time": (("curve", "sample"), tm, dict(_SAMPLE_ATTRS["time"])),
+            "length": ("curve", lengths, {"long_name": "valid samples"}),
+            "acquired": ("curve", acquired, {"long_name": "acquisition time (UTC)"}),
+            "raw_unit": ("curve", raw_unit, {"long_name": "unit of deflection_raw"}),
+            "spring_constant": ("curve", k, {"units": "N/m", "long_name": "cantilever spring constant"}),
+            "spring_constant_source": ("curve", k_src),
+            "sensitivity": ("curve", s, {"units": "m/V", "long_name": "deflection sensitivity (InvOLS)"}),
+            "sensitivity_source": ("curve", s_src),
+            "file": ("curve", np.full(n_curve, name, dtype=object)),
+            "file_sha256": ("curve", np.full(n_curve, sha256, dtype=object)),
+            "format": ("curve", np.full(n_curve, fmt, dtype=object)),
+            "index_in_file": ("curve", index),
+            "grid_i": ("curve", grid_i),
+            "grid_j": ("curve", grid_j),
+            "grid_x": ("curve", grid_x, {"units": "m"}),
+            "grid_y": ("curve", grid_y, {"units": "m"}),
+            "metadata": ("curve", meta, {"long_name": "other header values (JSON)"}),
+        }
+    )
+    return ds
+
+
+def pad_samples(ds: xr.Dataset, n: int) -> xr.Dataset:
+    """Pad the ``sample`` dimension to ``n`` (NaN; segment -1)."""
+    have = ds.sizes.get("sample", 0)
+    if have >= n:
+        return ds
+    out = {}
+    for name, var in ds.data_vars.items():
+        if "sample" in var.dims:
+            fill = SEGMENT_PADDING if var.dtype.kind == "i" else np.nan
+            arr = np.full((var.shape[0], n), fill, dtype=var.dtype)
+            arr[:, :have] = var.values
+            out[name] = (var.dims, arr, var.attrs)
+    return ds.assign(out)
+
+
+def concat_curves(parts: Sequence[xr.Dataset], attrs: Mapping[str, Any] | None = None) -> xr.Dataset:
+    """Concatenate force-curve Datasets along ``curve``, padding ``sample`` to the longest."""
+    parts = [p for p in parts if p.sizes.get("curve", 0) > 0]
+    if not parts:
+        return empty_curves()
+    n = max(p.sizes["sample"] for p in parts)
+    parts = [pad_samples(p.drop_vars([c for c in p.coords]), n) for p in parts]
+    out = xr.concat(parts, dim="curve", data_vars="all", coords="minimal", compat="override",
+                    join="override", combine_attrs="override")
+    if attrs:
+        out.attrs.update(attrs)
+    return out
+
+
+def empty_curves() -> xr.Dataset:
+    """A force-curve Dataset with no curves."""
+    raw = RawCurve(np.zeros(1), np.zeros(1), np.zeros(1, np.int8), "N")
+    return curves_to_dataset([raw], path="", fmt="").isel(curve=slice(0, 0), sample=slice(0, 0))
