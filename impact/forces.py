@@ -1,0 +1,268 @@
+"""Force laws of the impact model (paper Eq. 1-4, SPEC section 6), as pure vectorised NumPy functions.
+
+Every function here is stateless and broadcasts over arrays: ``h`` and ``v`` may be scalars or arrays of
+any shape (one entry per impact, or per time sample), and every parameter may be a scalar or an array
+broadcastable against them. Nothing here knows about stages, solvers or scenes; :mod:`impact.model`
+assembles the right-hand side from the :data:`FORCES` registry, and a batch integrator (issue 7) calls
+the very same functions.
+
+Conventions
+-----------
+* The axis points **up**, away from the wall. ``h`` is the gap between the bottom of the sphere and the
+  wall [m]; ``v = dh/dt`` [m/s] is negative while the sphere falls. Forces are signed along that axis
+  [N]: gravity is negative, buoyancy positive, resistances have the sign of ``-v``.
+  (The paper writes its forces with the falling direction positive; magnitudes are the same.)
+* SI units throughout; angles in radians.
+* No ``if x == 0``: gaps are floored at :data:`GAP_FLOOR` (``max(h, 0) + h_r`` never below it), ratios
+  are guarded with :data:`TINY`, the direction ``v/|v|`` is ``np.sign(v)`` (0 at rest) and the drag is
+  expanded so that nothing divides by ``|v|`` or by ``rho_f``. Every law is finite at ``h = 0``,
+  ``v = 0`` and at tiny and huge arguments (tested registry-wide).
+
+Misprints of the paper corrected here (SPEC section 6; table in ``docs/impact_model.md``)
+---------------------------------------------------------------------------------------
+* ``F_g = (4/3) pi r^3 g`` lacks the density: ``F_g = -(4/3) pi r^3 rho_s g``.
+* ``F_s = -2 pi r sin(beta) sin(phi) v/|v|`` lacks gamma: ``F_s = -2 pi gamma r sin(beta) sin(phi) v/|v|``,
+  ``phi = beta + theta - pi``.
+* ``F_l = -6 pi mu r^2 |v| / (h + h_r)`` has no direction: ``F_l = -6 pi mu r^2 v / (h + h_r)``.
+* ``h_rup = (1 + theta)(1 + sqrt(Ca)) V_b`` is dimensionally wrong: ``(1 + theta/2)(1 + sqrt(Ca)) V_b^(1/3)``
+  (Lian et al. 1993; Pitois et al. 2000).
+
+Registry
+--------
+:data:`FORCES` maps a term name to a :class:`ForceTerm` (the function, the names of the parameters it
+takes after ``h, v``, whether it is conservative, the regime it belongs to). Order matters: it is the
+order of the work integrals in the state vector of :mod:`impact.model`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "TINY",
+    "GAP_FLOOR",
+    "ForceTerm",
+    "FORCES",
+    "WORK_TERMS",
+    "cap_volume",
+    "added_mass",
+    "particle_mass",
+    "gravity",
+    "buoyancy",
+    "surface_tension",
+    "drag",
+    "drag_coefficient",
+    "lubrication",
+    "bridge",
+    "film_reynolds",
+    "film_reynolds_excess",
+    "rupture_distance",
+    "bridge_volume",
+    "stokes_number",
+]
+
+#: Guard for ratios whose denominator may vanish (lmfit's habit).
+TINY = 1.0e-300
+#: Smallest gap [m] a law ever sees: far below any physical length, only there to keep
+#: ``h + h_r`` finite when a caller sets ``h_r = 0`` at the wall.
+GAP_FLOOR = 1.0e-15
+
+
+def _gap(h, h_r):
+    """``max(h, 0) + h_r``, floored at :data:`GAP_FLOOR` (an integrator may overshoot h = 0 a little)."""
+    return np.maximum(np.maximum(h, 0.0) + h_r, GAP_FLOOR)
+
+
+def cap_volume(r, beta):
+    """Immersed cap volume ``V_cap = (pi/3) r^3 (cos^3 beta - 3 cos beta + 2)`` [m^3].
+
+    The paper's F_a and F_b (Eq. 1) both contain it: ``(1/6) pi r^3 (cos^3 b - 3 cos b + 2) = V_cap/2``
+    and ``(1/3) pi r^3 (2 + cos b)(1 - cos b)^2 = V_cap`` (the same polynomial, factored).
+    """
+    c = np.cos(beta)
+    return (np.pi / 3.0) * np.asarray(r, dtype=float) ** 3 * (c**3 - 3.0 * c + 2.0)
+
+
+def particle_mass(r, rho_s):
+    """``m_p = (4/3) pi r^3 rho_s`` [kg]."""
+    return (4.0 / 3.0) * np.pi * np.asarray(r, dtype=float) ** 3 * rho_s
+
+
+def added_mass(r, rho_f, beta):
+    """Added mass of the unsteady term, ``m_a = rho_f V_cap / 2`` [kg].
+
+    The paper's ``F_a = -(1/6) pi r^3 rho_f (cos^3 b - 3 cos b + 2) dv/dt = -m_a dv/dt`` is moved to the
+    left-hand side: ``(m_p + m_a) dv/dt = sum of the other forces``. Its work ``-m_a a v`` is one of
+    the work integrals (``"added_mass"`` in :data:`WORK_TERMS`).
+    """
+    return 0.5 * rho_f * cap_volume(r, beta)
+
+
+def gravity(h, v, r, rho_s, g):
+    """Weight, ``F_g = -(4/3) pi r^3 rho_s g`` [N] (paper Eq. 1, density restored)."""
+    return -particle_mass(r, rho_s) * g + 0.0 * (h + v)
+
+
+def buoyancy(h, v, r, rho_f, beta, g):
+    """Buoyancy of the immersed cap, ``F_b = +rho_f V_cap g`` [N], upward (paper Eq. 1)."""
+    return rho_f * cap_volume(r, beta) * g + 0.0 * (h + v)
+
+
+def surface_tension(h, v, r, gamma, beta, theta):
+    """Meniscus force while penetrating, ``F_s = -2 pi gamma r sin(beta) sin(phi) v/|v|`` [N].
+
+    ``phi = beta + theta - pi`` (paper section 3, after its ref. [12]); gamma restored (SPEC misprint
+    table). ``v/|v|`` is ``np.sign(v)``: zero at rest, where :mod:`impact.model` decides a stall.
+    """
+    phi = beta + theta - np.pi
+    return -2.0 * np.pi * gamma * r * np.sin(beta) * np.sin(phi) * np.sign(v) + 0.0 * h
+
+
+def drag_coefficient(v, d, rho_f, mu):
+    """``C_d = 24/Re_p + 4/sqrt(Re_p) + 0.4``, ``Re_p = rho_f |v| d / mu`` (paper Eq. 2).
+
+    For reporting only: it diverges at ``v = 0`` (guarded, so finite but huge). :func:`drag` does not
+    use it.
+    """
+    re_p = np.maximum(rho_f * np.abs(v) * d / np.maximum(mu, TINY), TINY)
+    return 24.0 / re_p + 4.0 / np.sqrt(re_p) + 0.4
+
+
+def drag(h, v, r, rho_f, mu, beta):
+    """Drag on the wetted cross-section, ``F_d = -(1/2) C_d rho_f pi (r sin beta)^2 |v| v`` [N] (Eq. 1-2).
+
+    Expanded so that nothing divides by ``|v|`` (or by ``rho_f``)::
+
+        (1/2) C_d rho_f |v| v = 12 mu v / d + 2 sqrt(mu rho_f / d) sqrt|v| v + 0.2 rho_f |v| v
+
+    which is the Stokes, intermediate and Newton parts of Eq. 2 multiplied out.
+    """
+    d = 2.0 * r
+    area = np.pi * (r * np.sin(beta)) ** 2
+    av = np.abs(v)
+    stokes = 12.0 * mu * v / d
+    intermediate = 2.0 * np.sqrt(mu * rho_f / d) * np.sqrt(av) * v
+    newton = 0.2 * rho_f * av * v
+    return -area * (stokes + intermediate + newton) + 0.0 * h
+
+
+def lubrication(h, v, r, mu, h_r):
+    """Reynolds lubrication in the draining gap, ``F_l = -6 pi mu r^2 v / (h + h_r)`` [N] (paper, ref. [11]).
+
+    ``h_r`` (roughness) regularises the wall singularity; the gap is floored at :data:`GAP_FLOOR`.
+    """
+    return -6.0 * np.pi * mu * r**2 * v / _gap(h, h_r)
+
+
+def bridge(h, v, r, gamma, theta, h_r, V_b, geometry):
+    """Liquid-bridge force in stage III (paper Eq. 3) [N].
+
+    ``F_c = -k 2 pi gamma r cos(theta) (1 - 1/sqrt(1 + 2 V_b / (k pi r s^2))) v/|v|``, ``s = h + h_r``,
+    with ``k = 1`` the paper's equal-sphere form (Pitois et al. 2000) and ``k = 2`` the sphere-plate form
+    ``4 pi gamma r cos(theta) (1 - 1/sqrt(1 + V_b/(pi r s^2)))`` (Derjaguin: a plate is a sphere of twice
+    the radius). ``geometry`` is that ``k`` (an array, so it broadcasts like any parameter).
+
+    Written with ``x = s / L``, ``L = sqrt(2 V_b / (k pi r))``, as ``1 - x/sqrt(1+x^2) =
+    1 / ((sqrt(1+x^2) + x) sqrt(1+x^2))``: no cancellation at large gaps, zero for ``V_b = 0``.
+    """
+    k = np.asarray(geometry, dtype=float)
+    s = _gap(h, h_r)
+    length = np.sqrt(2.0 * np.maximum(V_b, 0.0) / np.maximum(k * np.pi * r, TINY))
+    x = s / np.maximum(length, TINY)
+    root = np.sqrt(1.0 + np.minimum(x, 1e150) ** 2)
+    shape = 1.0 / ((root + np.minimum(x, 1e150)) * root)
+    return -k * 2.0 * np.pi * gamma * r * np.cos(theta) * shape * np.sign(v)
+
+
+def film_reynolds(h, v, r, rho_f, mu):
+    """Film Reynolds number ``Re_f = rho_f |v| sqrt(r h) / (2 mu)`` (paper section 3, ref. [3]).
+
+    Guarded (``mu`` floored at :data:`TINY`): finite, but huge for an inviscid liquid.
+    """
+    return rho_f * np.abs(v) * np.sqrt(r * np.maximum(h, 0.0)) / (2.0 * np.maximum(mu, TINY))
+
+
+def film_reynolds_excess(h, v, r, rho_f, mu):
+    """``rho_f |v| sqrt(r h) - 2 mu`` [Pa s]: has the sign of ``Re_f - 1`` and never divides.
+
+    This is the switching function of the regime change (an event in :mod:`impact.model`).
+    """
+    return rho_f * np.abs(v) * np.sqrt(r * np.maximum(h, 0.0)) - 2.0 * mu
+
+
+def rupture_distance(v, mu, gamma, theta, V_b):
+    """Speed-dependent rupture distance ``h_rup = (1 + theta/2)(1 + sqrt(Ca)) V_b^(1/3)`` [m].
+
+    ``Ca = mu |v| / gamma`` (paper Eq. 4 corrected: Lian et al. 1993 give ``(1 + theta/2) V^(1/3)``
+    for the static rupture distance, Pitois et al. 2000 the ``(1 + sqrt(Ca))`` factor; the paper's
+    ``(1 + theta)(1 + sqrt(Ca)) V_b`` has the dimension of a volume). ``theta`` in radians.
+    """
+    ca = mu * np.abs(v) / np.maximum(gamma, TINY)
+    return (1.0 + 0.5 * theta) * (1.0 + np.sqrt(ca)) * np.cbrt(np.maximum(V_b, 0.0))
+
+
+def bridge_volume(d):
+    """The paper's bridge volume estimate ``V_b = d^3 / 16`` [m^3] (after its ref. [10])."""
+    return np.asarray(d, dtype=float) ** 3 / 16.0
+
+
+def stokes_number(d, rho_s, v0, mu):
+    """``St = rho_s d |v0| / (9 mu)`` (paper section 4). Guarded: huge, not infinite, for ``mu = 0``."""
+    return rho_s * d * np.abs(v0) / (9.0 * np.maximum(mu, TINY))
+
+
+@dataclass(frozen=True)
+class ForceTerm:
+    """One registered force law.
+
+    Attributes
+    ----------
+    name
+        Registry key (also the name of its work integral).
+    func
+        ``func(h, v, *params)`` -> force [N], pure and vectorised.
+    params
+        Names of the parameters after ``h, v``, looked up by name in the stage parameters.
+    conservative
+        True where the work depends on the path's end points only (gravity, buoyancy): its work is
+        exchanged potential energy, not a loss.
+    regime
+        ``"always"``, ``"inertial"`` (only where Re_f >= 1: buoyancy, drag), ``"lubrication"``
+        (only where Re_f < 1), ``"stage1"`` (surface tension) or ``"stage3"`` (bridge).
+    equation
+        Where it comes from.
+    """
+
+    name: str
+    func: Callable[..., np.ndarray]
+    params: tuple[str, ...]
+    conservative: bool
+    regime: str
+    equation: str
+
+    def __call__(self, h, v, p) -> np.ndarray:
+        """Evaluate with parameters taken by name from the mapping (or attribute namespace) ``p``."""
+        get = p.__getitem__ if hasattr(p, "__getitem__") else lambda k: getattr(p, k)
+        return self.func(h, v, *(get(k) for k in self.params))
+
+
+#: The force terms, name -> :class:`ForceTerm`. Its order is the order of the work integrals.
+FORCES: dict[str, ForceTerm] = {
+    "gravity": ForceTerm("gravity", gravity, ("r", "rho_s", "g"), True, "always", "Eq. 1, F_g"),
+    "buoyancy": ForceTerm("buoyancy", buoyancy, ("r", "rho_f", "beta", "g"), True, "inertial", "Eq. 1, F_b"),
+    "surface_tension": ForceTerm(
+        "surface_tension", surface_tension, ("r", "gamma", "beta", "theta"), False, "stage1", "Eq. 1, F_s"
+    ),
+    "bridge": ForceTerm(
+        "bridge", bridge, ("r", "gamma", "theta", "h_r", "V_b", "geometry"), False, "stage3", "Eq. 3, F_c"
+    ),
+    "drag": ForceTerm("drag", drag, ("r", "rho_f", "mu", "beta"), False, "inertial", "Eq. 1-2, F_d"),
+    "lubrication": ForceTerm("lubrication", lubrication, ("r", "mu", "h_r"), False, "lubrication", "F_l"),
+}
+
+#: Names of the work integrals carried in the state, in state order: every force term, then the
+#: added-mass (unsteady) term, whose "force" ``-m_a dv/dt`` is known only once the others are summed.
+WORK_TERMS: tuple[str, ...] = (*FORCES, "added_mass")

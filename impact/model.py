@@ -1,0 +1,498 @@
+"""Stage right-hand sides, events and the stage-chaining driver (paper section 3, SPEC section 6).
+
+State layout
+------------
+One impact's state is a vector of :data:`N_STATE` numbers; a batch is an array ``(N_STATE, N)``::
+
+    y[0]            h      gap between the sphere's bottom and the wall [m]
+    y[1]            v      dh/dt [m/s], negative downward
+    y[2 + k]        W_k    work done so far in this stage by term WORK_TERMS[k] [J]
+
+with :data:`impact.forces.WORK_TERMS` = ``(gravity, buoyancy, surface_tension, bridge, drag,
+lubrication, added_mass)``. A term that is not active in a stage has zero work rate. Energy closure
+is ``(m_p/2)(v_end^2 - v_start^2) - sum_k W_k = 0`` per stage: it checks the integrator, because every
+work is integrated on its own (``dW_k/dt = F_k v``; for the added mass ``-m_a (dv/dt) v``).
+
+Stage parameters
+----------------
+:func:`stage_params` turns the *impact parameters* (a mapping of floats or ``(N,)`` arrays, see
+:data:`IMPACT_KEYS`; :meth:`impact.scene.Scene.params` builds it) into the mapping the right-hand side
+takes: ``r, rho_s, g, rho_f, gamma, mu, h_r, V_b, geometry, beta, theta`` (the stage's angles),
+``regime`` (per impact, see below), and two static entries, ``stage`` (1 or 3) and ``terms`` (the tuple
+of active force names, the same for the whole batch).
+
+Regimes (the Re_f = 1 switch)
+-----------------------------
+``regime`` is a float array of codes: :data:`INERTIAL` (0; Re_f >= 1: buoyancy + drag),
+:data:`LUBRICATION` (1; Re_f < 1: F_l), :data:`SLIDING` (2). The switch is an event
+(:func:`ev_regime_exit`), never a silent discontinuity. Where both regimes push the state back onto
+Re_f = 1 (the hard case "parameters that hover at Re_f = 1"), the driver does not chatter: it
+follows the Filippov sliding solution, in which the resistance is the blend
+``alpha F_l + (1 - alpha)(F_b + F_d)`` with the ``alpha`` in [0, 1] that keeps ``v^2 h`` (hence Re_f)
+constant, i.e. ``dv/dt = -v^2 / (2 h)``; it leaves sliding when ``alpha`` reaches 0 or 1.
+:func:`choose_regime` makes the decision, vectorised.
+
+Events (all terminal; direction +1 or -1 as listed)
+---------------------------------------------------
+Stage I (h from delta down to 0): :func:`ev_wall` (h = 0, -1), :func:`ev_stall` (v = 0, +1: the
+meniscus holds the sphere), :func:`ev_regime_exit` (+1). Stage III (h from 0 up): :func:`ev_rupture`
+(h = h_rup(v), +1), :func:`ev_captured` (v = 0, -1), :func:`ev_regime_exit` (+1).
+:data:`STAGE_EVENTS` lists them per stage.
+
+Driver
+------
+:func:`simulate` chains stage I, the dry bounce (stage II, ``v2 = -e_dry v1``) and stage III for one
+impact with any backend of :mod:`impact.solvers`, bounded in steps, and returns an
+:class:`ImpactResult` whose ``outcome`` is ``"rebound"``, ``"captured"``, ``"stalled"``,
+``"step_limit"`` or ``"failed"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import forces as fl
+from .forces import FORCES, TINY, WORK_TERMS
+from .solvers import FAILED, STEP_LIMIT, T_BOUND, get_backend
+
+__all__ = [
+    "N_STATE",
+    "STATE_NAMES",
+    "INERTIAL",
+    "LUBRICATION",
+    "SLIDING",
+    "IMPACT_KEYS",
+    "stage_params",
+    "stage_terms",
+    "rhs",
+    "force_parts",
+    "sliding_alpha",
+    "choose_regime",
+    "ev_wall",
+    "ev_stall",
+    "ev_rupture",
+    "ev_captured",
+    "ev_regime_exit",
+    "STAGE_EVENTS",
+    "state_scales",
+    "initial_state",
+    "ImpactResult",
+    "simulate",
+]
+
+N_WORK = len(WORK_TERMS)
+#: Length of one impact's state vector.
+N_STATE = 2 + N_WORK
+#: Names of the state components, in order.
+STATE_NAMES: tuple[str, ...] = ("h", "v", *(f"work_{k}" for k in WORK_TERMS))
+_W = {name: 2 + k for k, name in enumerate(WORK_TERMS)}
+
+INERTIAL = 0.0
+LUBRICATION = 1.0
+SLIDING = 2.0
+
+#: Keys of the impact parameters (SI; angles in rad). ``v0`` is signed (negative, falling),
+#: ``geometry`` is 1 for the paper's equal-sphere bridge (Eq. 3), 2 for sphere-plate.
+IMPACT_KEYS: tuple[str, ...] = (
+    "r", "rho_s", "g", "rho_f", "gamma", "mu", "h_r", "V_b", "geometry",
+    "beta1", "theta1", "beta3", "theta3", "delta", "v0", "e_dry",
+)  # fmt: skip
+
+_SURFACE_EPS = 1e-8  # |(Re_f - 1)/(Re_f + 1)| below this counts as "on the switching surface"
+
+
+def stage_terms(stage: int, terms: Iterable[str] | None = None) -> tuple[str, ...]:
+    """The force terms active in ``stage`` (1 or 3), optionally restricted to ``terms``.
+
+    Stage I has the meniscus force F_s and no bridge; stage III the bridge F_c and no F_s. The
+    added mass is named ``"added_mass"``.
+    """
+    drop = "bridge" if stage == 1 else "surface_tension"
+    wanted = WORK_TERMS if terms is None else tuple(terms)
+    return tuple(k for k in WORK_TERMS if k != drop and k in wanted)
+
+
+def stage_params(
+    impact: Mapping[str, Any], stage: int, terms: Iterable[str] | None = None, regime=None
+) -> dict[str, Any]:
+    """The right-hand-side parameters of ``stage`` from the impact parameters (see module docstring)."""
+    p = {k: impact[k] for k in ("r", "rho_s", "g", "rho_f", "gamma", "mu", "h_r", "V_b", "geometry")}
+    p["beta"] = impact["beta1"] if stage == 1 else impact["beta3"]
+    p["theta"] = impact["theta1"] if stage == 1 else impact["theta3"]
+    p["regime"] = np.asarray(LUBRICATION if regime is None else regime, dtype=float)
+    p["stage"] = int(stage)
+    p["terms"] = stage_terms(stage, terms)
+    return p
+
+
+def force_parts(h, v, p: Mapping[str, Any]) -> dict[str, Any]:
+    """Every active force at ``(h, v)`` and the sums the regime logic needs.
+
+    Returns a dict with one entry per active force term (N), plus ``m`` (particle mass), ``m_eff``
+    (with the added mass), ``other`` (gravity + meniscus or bridge), ``inertial`` (buoyancy + drag)
+    and ``lub`` (lubrication).
+    """
+    terms = p["terms"]
+    zero = 0.0 * (h + v)
+    out: dict[str, Any] = {}
+    for name in terms:
+        if name in FORCES:
+            out[name] = FORCES[name](h, v, p)
+    m = fl.particle_mass(p["r"], p["rho_s"])
+    ma = fl.added_mass(p["r"], p["rho_f"], p["beta"]) if "added_mass" in terms else 0.0
+    out["m"] = m + zero
+    out["m_eff"] = m + ma + zero
+    out["other"] = sum((out[k] for k in ("gravity", "surface_tension", "bridge") if k in out), zero)
+    out["inertial"] = sum((out[k] for k in ("buoyancy", "drag") if k in out), zero)
+    out["lub"] = out.get("lubrication", zero)
+    return out
+
+
+def _sliding_alpha_raw(h, v, parts):
+    """Unclipped Filippov weight of lubrication that keeps ``v^2 h`` constant."""
+    a_slide = -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
+    need = parts["m_eff"] * a_slide - parts["other"] - parts["inertial"]
+    den = parts["lub"] - parts["inertial"]
+    den = np.where(np.abs(den) > TINY, den, TINY)
+    return need / den
+
+
+def sliding_alpha(t, y, p) -> np.ndarray:
+    """The Filippov weight ``alpha`` (unclipped) at state ``y`` (shape of ``y[0]``)."""
+    return _sliding_alpha_raw(y[0], y[1], force_parts(y[0], y[1], p))
+
+
+def rhs(t, y, p: Mapping[str, Any]) -> np.ndarray:
+    """Right-hand side ``dy/dt`` of a stage (state layout in the module docstring).
+
+    ``(m_p + m_a) dv/dt = F_g + F_b + F_s + F_c + F_d + F_l`` (paper Eq. 1, F_a moved left), with
+    buoyancy and drag weighted by ``1 - w`` and lubrication by ``w``, ``w`` = 0 (inertial),
+    1 (lubrication) or the clipped sliding weight. Pure; ``y`` of shape ``(N_STATE,)`` or
+    ``(N_STATE, N)``, array parameters broadcastable to ``y[0]``.
+    """
+    h, v = y[0], y[1]
+    parts = force_parts(h, v, p)
+    regime = p["regime"]
+    if np.any(regime == SLIDING):
+        alpha = np.clip(_sliding_alpha_raw(h, v, parts), 0.0, 1.0)
+        w = np.where(regime == SLIDING, alpha, np.where(regime == LUBRICATION, 1.0, 0.0))
+    else:
+        w = np.where(regime == LUBRICATION, 1.0, 0.0)
+    total = parts["other"] + (1.0 - w) * parts["inertial"] + w * parts["lub"]
+    a = total / parts["m_eff"]
+    dy = np.zeros(np.broadcast_shapes(np.shape(y), (N_STATE,) + np.shape(total)))
+    dy[0] = v
+    dy[1] = a
+    for name in p["terms"]:
+        if name == "added_mass":
+            dy[_W[name]] = -(parts["m_eff"] - parts["m"]) * a * v
+            continue
+        f = parts[name]
+        if name in ("buoyancy", "drag"):
+            f = (1.0 - w) * f
+        elif name == "lubrication":
+            f = w * f
+        dy[_W[name]] = f * v
+    return dy
+
+
+def _dS_sign_ok(h, v, a_lub, a_in, a_s):
+    """Which pure regime is consistent with its side of Re_f = 1 (see :func:`choose_regime`)."""
+    sv = np.sign(v)
+    lub_ok = sv * (a_lub - a_s) < 0  # lubrication drives Re_f down, into its own region
+    in_ok = sv * (a_in - a_s) > 0  # inertial drives Re_f up, into its own region
+    return lub_ok, in_ok
+
+
+def choose_regime(y, p: Mapping[str, Any]) -> np.ndarray:
+    """The regime code at state ``y``, vectorised.
+
+    Off the switching surface: inertial where Re_f > 1, lubrication where Re_f < 1. On it (within
+    a relative 1e-8): lubrication if its field moves Re_f below 1, else inertial if its field moves
+    Re_f above 1, else sliding (both fields push onto the surface: Filippov).
+    """
+    h, v = y[0], y[1]
+    q = _regime_q(h, v, p)
+    parts = force_parts(h, v, p)
+    a_s = -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
+    a_lub = (parts["other"] + parts["lub"]) / parts["m_eff"]
+    a_in = (parts["other"] + parts["inertial"]) / parts["m_eff"]
+    lub_ok, in_ok = _dS_sign_ok(h, v, a_lub, a_in, a_s)
+    on = np.where(lub_ok, LUBRICATION, np.where(in_ok, INERTIAL, SLIDING))
+    return np.where(q > _SURFACE_EPS, INERTIAL, np.where(q < -_SURFACE_EPS, LUBRICATION, on))
+
+
+def _regime_q(h, v, p):
+    """``(Re_f - 1)/(Re_f + 1)`` in [-1, 1], computed without dividing by mu."""
+    num = fl.film_reynolds_excess(h, v, p["r"], p["rho_f"], p["mu"])
+    den = num + 4.0 * p["mu"]
+    return num / np.where(np.abs(den) > TINY, den, TINY)
+
+
+def _event(direction: int):
+    def deco(f):
+        f.direction = direction
+        f.terminal = True
+        return f
+
+    return deco
+
+
+@_event(-1)
+def ev_wall(t, y, p):
+    """Stage I reaches the wall: ``h`` crosses 0 downward."""
+    return y[0]
+
+
+@_event(+1)
+def ev_stall(t, y, p):
+    """Stage I stalls: ``v`` crosses 0 upward (the meniscus force exceeds the net weight)."""
+    return y[1]
+
+
+@_event(+1)
+def ev_rupture(t, y, p):
+    """Stage III: the bridge ruptures, ``h - h_rup(v)`` crosses 0 upward (Eq. 4 corrected)."""
+    return y[0] - fl.rupture_distance(y[1], p["mu"], p["gamma"], p["theta"], p["V_b"])
+
+
+@_event(-1)
+def ev_captured(t, y, p):
+    """Stage III: the bridge stops the sphere before rupture, ``v`` crosses 0 downward."""
+    return y[1]
+
+
+@_event(+1)
+def ev_regime_exit(t, y, p):
+    """Leaving the current regime: crosses 0 upward when Re_f crosses 1 out of the regime's side, or,
+    while sliding, when the Filippov weight leaves [0, 1]."""
+    h, v = y[0], y[1]
+    q = _regime_q(h, v, p)
+    regime = p["regime"]
+    g = np.where(regime == INERTIAL, -q, q)
+    if np.any(regime == SLIDING):
+        alpha = sliding_alpha(t, y, p)
+        g = np.where(regime == SLIDING, np.maximum(alpha - 1.0, -alpha), g)
+    return g
+
+
+#: Events per stage, in the order whose indices a backend's ``status`` reports.
+STAGE_EVENTS = {1: (ev_wall, ev_stall, ev_regime_exit), 3: (ev_rupture, ev_captured, ev_regime_exit)}
+
+
+def state_scales(impact: Mapping[str, Any]) -> np.ndarray:
+    """Typical magnitude of each state component (length, speed, energy), shape ``(N_STATE, ...)``:
+    multiply by a relative tolerance to get an absolute one."""
+    v0 = np.abs(impact["v0"])
+    length = np.maximum.reduce(
+        [np.asarray(impact["delta"], float), np.cbrt(impact["V_b"]) * 1.0, np.asarray(impact["h_r"], float)]
+    )
+    speed = np.maximum(v0, np.sqrt(2.0 * impact["g"] * length))
+    m = fl.particle_mass(impact["r"], impact["rho_s"])
+    energy = 0.5 * m * speed**2
+    return np.stack([length, speed, *([energy] * N_WORK)])
+
+
+def initial_state(h0, v0) -> np.ndarray:
+    """A stage's initial state: gap, velocity, zero works (shape ``(N_STATE,) + shape(h0)``)."""
+    h0, v0 = np.broadcast_arrays(np.asarray(h0, float), np.asarray(v0, float))
+    y = np.zeros((N_STATE,) + h0.shape)
+    y[0], y[1] = h0, v0
+    return y
+
+
+@dataclass
+class ImpactResult:
+    """One impact, all stages (velocities signed, up positive; energies in J).
+
+    ``works`` holds the work of each term summed over stages I and III, ``works_stage1`` and
+    ``works_stage3`` per stage. ``closure`` is ``sum over stages |m/2 (v_end^2 - v_start^2) - sum W|``.
+    """
+
+    v0: float
+    v1: float
+    v2: float
+    v3: float
+    outcome: str
+    mass: float
+    works_stage1: dict[str, float]
+    works_stage3: dict[str, float]
+    closure: float
+    nfev: int
+    nsteps: int
+    switches: int
+    duration_stage1: float
+    duration_stage3: float
+    message: str = ""
+    history: dict[int, tuple[np.ndarray, np.ndarray]] | None = field(default=None, repr=False)
+
+    @property
+    def e0(self) -> float:
+        """Initial kinetic energy ``m v0^2 / 2``."""
+        return 0.5 * self.mass * self.v0**2
+
+    @property
+    def works(self) -> dict[str, float]:
+        """Work of each term over the whole impact."""
+        return {k: self.works_stage1.get(k, 0.0) + self.works_stage3.get(k, 0.0) for k in WORK_TERMS}
+
+    @property
+    def de_wet(self) -> float:
+        """Wet loss = total loss minus dry loss = ``m/2 (v0^2 - v3^2 - v1^2 + v2^2)`` (SPEC correction)."""
+        return 0.5 * self.mass * (self.v0**2 - self.v3**2 - self.v1**2 + self.v2**2)
+
+    @property
+    def de_wet_paper(self) -> float:
+        """The paper's printed formula ``m/2 (v0^2 - v3^2 - v2^2 + v1^2)`` (a misprint, kept by name)."""
+        return 0.5 * self.mass * (self.v0**2 - self.v3**2 - self.v2**2 + self.v1**2)
+
+    @property
+    def de_dissipated(self) -> float:
+        """Energy taken by the non-conservative terms (all but gravity and buoyancy), ``-sum W``."""
+        w = self.works
+        return -sum(w[k] for k in WORK_TERMS if not (k in FORCES and FORCES[k].conservative))
+
+    @property
+    def e_wet(self) -> float:
+        """Wet coefficient of restitution ``|v3| / |v0|``."""
+        return abs(self.v3) / max(abs(self.v0), TINY)
+
+
+def simulate(
+    impact: Mapping[str, Any],
+    *,
+    method: str = "RK45",
+    rtol: float = 1e-8,
+    atol: float | None = None,
+    max_steps: int = 200_000,
+    max_switches: int = 100,
+    terms: Iterable[str] | None = None,
+    t_bound: float = 1.0e4,
+    history: bool = False,
+) -> ImpactResult:
+    """Chain stages I, II, III for one impact (scalar impact parameters, :data:`IMPACT_KEYS`).
+
+    Parameters
+    ----------
+    impact
+        Impact parameters (:meth:`impact.scene.Scene.params`).
+    method
+        A backend name of :data:`impact.solvers.BACKENDS` (or a backend object).
+    rtol, atol
+        Tolerances; ``atol`` defaults to ``1e-3 * rtol`` times :func:`state_scales`.
+    max_steps
+        Bound on accepted steps over the whole impact (all stages and restarts).
+    max_switches
+        Bound on regime switches per stage.
+    terms
+        Active force terms (default: all of :data:`impact.forces.WORK_TERMS`).
+    t_bound
+        Stage-local time limit [s].
+    history
+        Keep every accepted step, per stage (``{1: (t, y), 3: (t, y)}``).
+
+    Notes
+    -----
+    ``delta = 0`` is a dry wall: no stage I or III, ``v3 = v2 = -e_dry v0``. A stall in stage I ends
+    the impact with ``v1 = v2 = v3 = 0``; a capture in stage III with ``v3 = 0``.
+    """
+    backend = get_backend(method)
+    imp = {k: float(np.asarray(impact[k])) for k in IMPACT_KEYS}
+    v0 = -abs(imp["v0"])
+    m = float(fl.particle_mass(imp["r"], imp["rho_s"]))
+    scales = state_scales(imp)
+    atol_vec = (1e-3 * rtol if atol is None else atol) * scales
+    zero_w = dict.fromkeys(WORK_TERMS, 0.0)
+    counters = {"nfev": 0, "nsteps": 0, "switches": 0}
+    hist: dict[int, tuple[np.ndarray, np.ndarray]] | None = {} if history else None
+
+    def finish(v1, v2, v3, outcome, w1, w3, closure, d1, d3, msg=""):
+        return ImpactResult(
+            v0, v1, v2, v3, outcome, m, w1, w3, closure, counters["nfev"], counters["nsteps"],
+            counters["switches"], d1, d3, msg, hist,
+        )  # fmt: skip
+
+    if imp["delta"] <= 0.0:
+        v2 = -imp["e_dry"] * v0
+        return finish(v0, v2, v2, "rebound" if v2 > 0 else "captured", zero_w, zero_w, 0.0, 0.0, 0.0)
+
+    def run_stage(stage, y0):
+        """Integrate one stage through its regime switches; returns (y_end, event_name, t, msg)."""
+        p = stage_params(imp, stage, terms)
+        y = y0.reshape(N_STATE, 1)
+        p["regime"] = choose_regime(y, p)
+        events = STAGE_EVENTS[stage]
+        t = 0.0
+        ts, ys = [], []
+        for _ in range(max_switches + 1):
+            budget = max_steps - counters["nsteps"]
+            if budget <= 0:
+                return y[:, 0], "step_limit", t, "step limit"
+            sol = backend.solve(
+                rhs, t, y, p, events,
+                t_bound=t_bound, rtol=rtol, atol=atol_vec, max_steps=budget, history=history,
+            )  # fmt: skip
+            counters["nfev"] += int(sol.nfev[0])
+            counters["nsteps"] += int(sol.nsteps[0])
+            if history:
+                ts.append(sol.history[0][0])
+                ys.append(sol.history[0][1])
+                hist[stage] = (np.concatenate(ts), np.concatenate(ys, axis=1))
+            status = int(sol.status[0])
+            t, y = float(sol.t[0]), sol.y[:, :1].copy()
+            if status == STEP_LIMIT:
+                return y[:, 0], "step_limit", t, "step limit"
+            if status in (FAILED, T_BOUND):
+                return y[:, 0], "failed", t, sol.message[0] or "time bound reached"
+            name = events[status].__name__
+            if name != "ev_regime_exit":
+                return y[:, 0], name, t, ""
+            counters["switches"] += 1
+            old = p["regime"]
+            if np.all(old == SLIDING):
+                alpha = sliding_alpha(t, y, p)
+                new = np.where(alpha >= 0.5, LUBRICATION, INERTIAL)
+            else:
+                # on the surface Re_f = 1: the new regime is the one whose field leaves the surface on
+                # its own side; if it would come straight back, both fields push onto it: slide
+                parts = force_parts(y[0], y[1], p)
+                a_s = -(y[1] ** 2) / (2.0 * np.maximum(y[0], fl.GAP_FLOOR))
+                a_lub = (parts["other"] + parts["lub"]) / parts["m_eff"]
+                a_in = (parts["other"] + parts["inertial"]) / parts["m_eff"]
+                lub_ok, in_ok = _dS_sign_ok(y[0], y[1], a_lub, a_in, a_s)
+                from_inertial = np.where(lub_ok, LUBRICATION, SLIDING)
+                from_lubrication = np.where(in_ok, INERTIAL, SLIDING)
+                new = np.where(old == INERTIAL, from_inertial, from_lubrication)
+            p["regime"] = np.asarray(new, dtype=float).reshape(np.shape(old))
+        return y[:, 0], "step_limit", t, f"more than {max_switches} regime switches"
+
+    def works_of(y):
+        return {k: float(y[_W[k]]) for k in WORK_TERMS}
+
+    # stage I: from the film surface (h = delta) to the wall
+    y1, ev1, t1, msg = run_stage(1, initial_state(imp["delta"], v0))
+    w1 = works_of(y1)
+    v1 = float(y1[1])
+    c1 = abs(0.5 * m * (v1**2 - v0**2) - sum(w1.values()))
+    if ev1 == "ev_stall":
+        return finish(0.0, 0.0, 0.0, "stalled", w1, zero_w, c1, t1, 0.0)
+    if ev1 != "ev_wall":
+        return finish(v1, np.nan, np.nan, ev1, w1, zero_w, c1, t1, 0.0, msg)
+    # stage II: the dry bounce
+    v2 = -imp["e_dry"] * v1
+    if v2 <= 0.0:
+        return finish(v1, v2, 0.0, "captured", w1, zero_w, c1, t1, 0.0)
+    # stage III: out through the film on a liquid bridge, until rupture or capture
+    y3, ev3, t3, msg = run_stage(3, initial_state(0.0, v2))
+    w3 = works_of(y3)
+    v3 = float(y3[1])
+    closure = c1 + abs(0.5 * m * (v3**2 - v2**2) - sum(w3.values()))
+    if ev3 == "ev_rupture":
+        return finish(v1, v2, v3, "rebound", w1, w3, closure, t1, t3)
+    if ev3 == "ev_captured":
+        return finish(v1, v2, 0.0, "captured", w1, w3, closure, t1, t3)
+    return finish(v1, v2, v3, ev3, w1, w3, closure, t1, t3, msg)

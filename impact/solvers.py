@@ -1,0 +1,267 @@
+"""Integration backends behind one signature (the habit of ``scipy.integrate._ivp``: a registry of methods).
+
+A backend integrates **one stage** of the impact model for a batch of ``N`` impacts, from ``t0`` until
+the first terminal event of each impact, ``t_bound`` or the step limit, and reports what stopped it
+as a status code, never an exception. :mod:`impact.model` chains stages and decides regimes; the
+backend knows nothing about the physics.
+
+The contract (what a plug-in such as the issue-7 fast batch integrator must implement)
+-----------------------------------------------------------------------------------------
+A backend is an object with a ``name`` attribute and a method::
+
+    solve(fun, t0, y0, params, events, *, t_bound, rtol, atol, max_steps, history=False) -> StageSolution
+
+``fun(t, y, params) -> dydt``
+    The right-hand side (:func:`impact.model.rhs`). ``y`` has shape ``(n_state,)`` or ``(n_state, N)``;
+    ``params`` is a mapping whose array values broadcast against ``y[0]`` (shape ``()`` or ``(N,)``)
+    plus static entries (``"terms"``, ``"stage"``) that are the same for the whole batch. The result has
+    the shape of ``y``. ``fun`` is pure: a backend may call it with any subset of columns, provided it
+    slices the array-valued ``params`` the same way (:func:`take`).
+``t0``
+    Start time, a float (all impacts start a stage at their own ``t = t0``; times are stage-local).
+``y0``
+    Initial state, shape ``(n_state, N)``.
+``events``
+    Sequence of callables ``event(t, y, params) -> array`` with the shape of ``y[0]``, each with
+    attributes ``direction`` (+1: fires when the value crosses zero upward, -1 downward, 0 both) and
+    ``terminal`` (True for every event of this model). A crossing at exactly ``t0`` is not an event
+    (a stage restarts on the surface where the previous one stopped).
+``t_bound, rtol, atol, max_steps``
+    Integration end, relative tolerance, absolute tolerance (scalar or shape ``(n_state,)`` or
+    ``(n_state, N)``), and the maximum number of accepted steps per impact.
+``history``
+    When True, also return every accepted step (for time histories and plots).
+
+It returns a :class:`StageSolution` with, per impact: the time and state at the stop, the status
+(``>= 0``: index of the event that fired, :data:`T_BOUND`, :data:`STEP_LIMIT`, :data:`FAILED`),
+the number of right-hand-side evaluations and of accepted steps. Event times are located to
+round-off on the backend's dense output (here: ``brentq`` on ``OdeSolver.dense_output()``, as
+``solve_ivp`` does).
+
+Registry
+--------
+:data:`BACKENDS` maps a method name to a backend: scipy's ``RK45``, ``DOP853``, ``Radau``, ``BDF`` and
+``LSODA`` (each driven step by step through its :class:`scipy.integrate.OdeSolver`, so that the step
+limit is enforced and ``nfev`` counted by scipy), and :func:`register_backend` adds one (the slot the
+fast batch integrator fills, e.g. ``register_backend("batch", BatchBackend())``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from scipy import integrate, optimize
+
+__all__ = [
+    "T_BOUND",
+    "STEP_LIMIT",
+    "FAILED",
+    "StageSolution",
+    "Backend",
+    "ScipyBackend",
+    "BACKENDS",
+    "register_backend",
+    "get_backend",
+    "take",
+]
+
+#: Status: ``t_bound`` reached without an event.
+T_BOUND = -1
+#: Status: the step limit was reached.
+STEP_LIMIT = -2
+#: Status: the solver failed (step size underflow, non-finite state...).
+FAILED = -3
+
+_EPS = np.finfo(float).eps
+
+
+@dataclass
+class StageSolution:
+    """What a backend returns for a batch of ``N`` impacts (see the module docstring).
+
+    Attributes
+    ----------
+    t
+        Time at the stop, shape ``(N,)``.
+    y
+        State at the stop, shape ``(n_state, N)``.
+    status
+        Per impact: index of the terminal event that fired (``>= 0``), or :data:`T_BOUND`,
+        :data:`STEP_LIMIT`, :data:`FAILED`; shape ``(N,)``, int.
+    nfev, nsteps
+        Right-hand-side evaluations and accepted steps per impact, shape ``(N,)``.
+    history
+        ``None``, or per impact a pair ``(t, y)`` of the accepted steps, ``y`` of shape ``(n_state, k)``.
+    message
+        Per impact, the solver's message where it failed, else ``""``.
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    status: np.ndarray
+    nfev: np.ndarray
+    nsteps: np.ndarray
+    history: list[tuple[np.ndarray, np.ndarray]] | None = None
+    message: list[str] = field(default_factory=list)
+
+
+class Backend(Protocol):
+    """The backend protocol (see the module docstring for the full contract)."""
+
+    name: str
+
+    def solve(
+        self,
+        fun: Callable[[float, np.ndarray, Mapping[str, Any]], np.ndarray],
+        t0: float,
+        y0: np.ndarray,
+        params: Mapping[str, Any],
+        events: Sequence[Callable[..., np.ndarray]],
+        *,
+        t_bound: float,
+        rtol: float,
+        atol: float | np.ndarray,
+        max_steps: int,
+        history: bool = False,
+    ) -> StageSolution: ...
+
+
+def take(params: Mapping[str, Any], j: int | np.ndarray, n: int) -> dict[str, Any]:
+    """The parameters of impact(s) ``j`` of a batch of ``n``: array values broadcast to ``(n,)`` and
+    indexed; static values (strings, tuples, ints that are not arrays) passed through."""
+    out: dict[str, Any] = {}
+    for k, val in params.items():
+        if isinstance(val, np.ndarray) or isinstance(val, float):
+            arr = np.broadcast_to(np.asarray(val, dtype=float), (n,))
+            sel = arr[j]
+            out[k] = float(sel) if np.ndim(sel) == 0 else np.array(sel)
+        else:
+            out[k] = val
+    return out
+
+
+class ScipyBackend:
+    """A scipy :class:`~scipy.integrate.OdeSolver` driven step by step, one impact at a time.
+
+    Parameters
+    ----------
+    name
+        ``"RK45"``, ``"DOP853"``, ``"Radau"``, ``"BDF"`` or ``"LSODA"``.
+    """
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.solver_class = getattr(integrate, name)
+
+    def solve(self, fun, t0, y0, params, events, *, t_bound, rtol, atol, max_steps, history=False):
+        """Integrate every column of ``y0`` (see the module docstring)."""
+        y0 = np.asarray(y0, dtype=float)
+        n_state, n = y0.shape
+        atol = np.asarray(atol, dtype=float)
+        t_out = np.empty(n)
+        y_out = np.empty_like(y0)
+        status = np.empty(n, dtype=int)
+        nfev = np.zeros(n, dtype=int)
+        nsteps = np.zeros(n, dtype=int)
+        hist = [] if history else None
+        messages = []
+        for j in range(n):
+            pj = take(params, j, n)
+            aj = atol if atol.ndim < 2 else atol[:, j]
+            res = self._solve_one(fun, t0, y0[:, j], pj, events, t_bound, rtol, aj, max_steps, history)
+            t_out[j], y_out[:, j], status[j], nfev[j], nsteps[j], h, msg = res
+            messages.append(msg)
+            if history:
+                hist.append(h)
+        return StageSolution(t_out, y_out, status, nfev, nsteps, hist, messages)
+
+    def _solve_one(self, fun, t0, y0, p, events, t_bound, rtol, atol, max_steps, history):
+        def f(t, y):
+            return fun(t, y, p)
+
+        kwargs = {"rtol": rtol, "atol": atol}
+        if self.name in ("Radau", "BDF"):
+            kwargs["vectorized"] = True
+        solver = self.solver_class(f, t0, y0, t_bound, **kwargs)
+        ts, ys = ([t0], [y0.copy()]) if history else (None, None)
+        g_old = np.array([float(ev(t0, y0, p)) for ev in events])
+        t_old = t0
+        for step in range(1, max_steps + 1):
+            message = solver.step()
+            if solver.status == "failed" or not np.all(np.isfinite(solver.y)):
+                return t_old, solver.y.copy(), FAILED, solver.nfev, step, _h(ts, ys), str(message)
+            t_new, y_new = solver.t, solver.y
+            g_new = np.array([float(ev(t_new, y_new, p)) for ev in events])
+            fired = _crossings(g_old, g_new, events)
+            if fired.size:
+                sol = solver.dense_output()
+                best_t, best_k = np.inf, -1
+                for k in fired:
+                    ev = events[k]
+                    ga, gb = g_old[k], g_new[k]
+                    if ga == 0.0 and t_old == t0:
+                        continue  # a crossing at the stage start is the surface we restarted on
+                    if ga * gb < 0:
+                        tk = optimize.brentq(
+                            lambda t, ev=ev, sol=sol: float(ev(t, sol(t), p)),
+                            t_old, t_new, xtol=4 * _EPS, rtol=4 * _EPS,
+                        )  # fmt: skip
+                    else:
+                        tk = t_old if ga == 0.0 else t_new
+                    if tk < best_t:
+                        best_t, best_k = tk, k
+                if best_k >= 0:
+                    y_ev = sol(best_t)
+                    if history:
+                        ts.append(best_t)
+                        ys.append(y_ev)
+                    return best_t, y_ev, best_k, solver.nfev, step, _h(ts, ys), ""
+            if history:
+                ts.append(t_new)
+                ys.append(y_new.copy())
+            if solver.status == "finished":
+                return t_new, y_new.copy(), T_BOUND, solver.nfev, step, _h(ts, ys), ""
+            t_old, g_old = t_new, g_new
+        return t_old, solver.y.copy(), STEP_LIMIT, solver.nfev, max_steps, _h(ts, ys), "step limit"
+
+
+def _h(ts, ys):
+    if ts is None:
+        return None
+    return np.asarray(ts), np.stack(ys, axis=1)
+
+
+def _crossings(g_old: np.ndarray, g_new: np.ndarray, events) -> np.ndarray:
+    """Indices of events whose value crossed zero in their direction between two steps
+    (``scipy.integrate._ivp.ivp.find_active_events``' rule)."""
+    direction = np.array([getattr(ev, "direction", 0) for ev in events])
+    up = (g_old <= 0) & (g_new >= 0) & (g_old != g_new)
+    down = (g_old >= 0) & (g_new <= 0) & (g_old != g_new)
+    mask = (up & (direction > 0)) | (down & (direction < 0)) | ((up | down) & (direction == 0))
+    return np.nonzero(mask)[0]
+
+
+#: Method name -> backend. :func:`register_backend` adds the fast batch integrator here.
+BACKENDS: dict[str, Backend] = {
+    name: ScipyBackend(name) for name in ("RK45", "DOP853", "Radau", "BDF", "LSODA")
+}
+
+
+def register_backend(name: str, backend: Backend) -> None:
+    """Add (or replace) a backend under ``name``; it must honour the module's contract."""
+    BACKENDS[name] = backend
+
+
+def get_backend(method: str | Backend) -> Backend:
+    """The backend called ``method`` (or ``method`` itself when it is already a backend)."""
+    if not isinstance(method, str):
+        return method
+    try:
+        return BACKENDS[method]
+    except KeyError:
+        from afmpipe.errors import AfmpipeError
+
+        raise AfmpipeError(f"unknown method {method!r}", hint=f"use one of {', '.join(BACKENDS)}") from None
