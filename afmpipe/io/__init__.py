@@ -54,7 +54,8 @@ class Reader:
     module
         Module holding ``sniff`` and the parse function (imported on first use).
     parse_name
-        Name of the parse function in ``module``: ``(path, data: bytes | None, group) -> list[RawCurve]``.
+        Name of the parse function in ``module``:
+        ``(path, data: bytes | None, group, *, session) -> list[RawCurve]``.
     sniff_name
         Name of the content test in ``module``: ``(head: bytes, suffix: str) -> bool``.
     needs_bytes
@@ -95,6 +96,19 @@ def register(reader: Reader) -> Reader:
 
 
 register(Reader("afmtext", (".txt", ".afm", ".dat"), ".afmtext", "parse_afmtext"))
+register(Reader("jpk-text", (".txt",), ".vendor_text", "parse_jpk_text", "sniff_jpk_text"))
+register(Reader("bruker-ascii", (".txt",), ".vendor_text", "parse_bruker_ascii", "sniff_bruker_ascii"))
+register(Reader("afm-workshop", (".csv",), ".vendor_text", "parse_workshop", "sniff_workshop"))
+register(Reader("chiaro", (".txt",), ".vendor_text", "parse_chiaro", "sniff_chiaro"))
+register(Reader("ntmdt", (".txt",), ".vendor_text", "parse_ntmdt", "sniff_ntmdt"))
+register(Reader("zip", (".zip",), ".vendor_text", "parse_zip", "sniff_zip"))
+register(Reader("jpk", (".jpk-force", ".jpk-force-map", ".jpk-qi-data"), ".afmformats_adapter",
+                "parse_afmformats", "sniff_jpk", needs_bytes=False))
+register(Reader("ibw", (".ibw",), ".afmformats_adapter", "parse_afmformats", "sniff_ibw", needs_bytes=False))
+register(Reader("afmformats-hdf5", (".h5", ".hdf5"), ".afmformats_adapter", "parse_afmformats", "sniff_hdf5",
+                needs_bytes=False))
+register(Reader("afmformats-tab", (".tab",), ".afmformats_adapter", "parse_afmformats", "sniff_tab",
+                needs_bytes=False))
 
 
 def _suffix(path: Path) -> str:
@@ -187,7 +201,7 @@ def read_curves(
         from ..store import sha256_file
 
         sha = sha256_file(path)
-    raws = reader.parse(path, data, group)
+    raws = reader.parse(path, data, group, session=session)
     return curves_to_dataset(
         raws, path=path, fmt=reader.name, group=group, session=session, sha256=sha, relpath=relpath
     )

@@ -60,6 +60,8 @@ def unit_factor(unit: str) -> tuple[str, float]:
 _FAST_RATIOS = {
     "N/m": {"N/m": 1.0, "nN/nm": 1.0, "mN/m": 1e-3, "pN/nm": 1e-3, "uN/um": 1.0},
     "m/V": {"m/V": 1.0, "nm/V": 1e-9, "um/V": 1e-6, "µm/V": 1e-6, "nm/mV": 1e-6},
+    "m/A": {"m/A": 1.0, "nm/nA": 1.0, "nm/A": 1e-9, "nm/uA": 1e-3},
+    "V/m": {"V/m": 1.0, "mV/nm": 1e6},
 }
 
 _QTY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
@@ -79,6 +81,8 @@ def parse_quantity(text: str, unit: str, *, key: str, path=None, line: int | Non
         raise FormatError(f"{text!r} has no unit", path=path, line=line, key=key,
                           hint=f"write it with its unit, e.g. '1 {unit}'")
     fast = _FAST_RATIOS.get(unit, {}).get(u.replace(" ", ""))
+    if fast is None and u in _FAST_UNITS and _FAST_UNITS[u][0] == unit:
+        fast = _FAST_UNITS[u][1]
     if fast is not None:
         return value * fast
     try:

@@ -278,7 +278,9 @@ def _read_block(block: bytes, names: list[str], path, first_line: int) -> pd.Dat
 
 
 @guard
-def parse_afmtext(path: str | os.PathLike[str], data: bytes | None = None, group=None) -> list[RawCurve]:
+def parse_afmtext(
+    path: str | os.PathLike[str], data: bytes | None = None, group=None, *, session=None
+) -> list[RawCurve]:
     """Parse one afmpipe text file into a :class:`~afmpipe.io._dataset.RawCurve`.
 
     Parameters
@@ -287,7 +289,7 @@ def parse_afmtext(path: str | os.PathLike[str], data: bytes | None = None, group
         The file (read only when ``data`` is None; also used in error messages).
     data
         The file's bytes, if already read.
-    group
+    group, session
         Unused (the format is self-describing).
 
     Raises

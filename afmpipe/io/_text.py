@@ -1,0 +1,96 @@
+"""Shared parsing of text exports: line splitting, header/table separation, numeric blocks."""
+
+from __future__ import annotations
+
+import io
+import re
+
+import numpy as np
+import pandas as pd
+
+from ..errors import FormatError
+
+__all__ = ["normalize_newlines", "numeric_table", "split_header"]
+
+
+def normalize_newlines(data: bytes) -> bytes:
+    """CRLF and lone CR -> LF (a Chiaro export mixes all three)."""
+    if b"\r" not in data:
+        return data
+    return data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+
+
+def split_header(data: bytes, is_table_start) -> tuple[list[str], int, int]:
+    """Header lines (decoded latin-1, stripped of line ends) up to the first line accepted by
+    ``is_table_start(line_bytes)``; returns (lines, byte offset of that line, its 1-based number)."""
+    pos, n, lines = 0, len(data), []
+    while pos < n:
+        end = data.find(b"\n", pos)
+        end = n if end < 0 else end
+        line = data[pos:end]
+        if is_table_start(line):
+            return lines, pos, len(lines) + 1
+        lines.append(line.decode("latin-1").rstrip("\r\n"))
+        pos = end + 1
+    return lines, n, len(lines) + 1
+
+
+_BAD_FIELD = re.compile(r"line (\d+)")
+
+
+def numeric_table(
+    block: bytes,
+    *,
+    sep: str,
+    ncols: int | None,
+    path,
+    first_line: int,
+    decimal: str = ".",
+    usecols: list[int] | None = None,
+    allow_ragged: bool = False,
+) -> np.ndarray:
+    """A block of numbers -> float array (rows x cols) via pandas' C parser.
+
+    Empty fields become NaN (``allow_ragged``: short rows too). A non-numeric field or a row with a
+    wrong number of fields raises a FormatError naming the line.
+    """
+    if not block.strip():
+        raise FormatError("no data rows", path=path, line=first_line, hint="the file is truncated")
+    try:
+        frame = pd.read_csv(
+            io.BytesIO(block), sep=sep, header=None, decimal=decimal, engine="c", dtype=np.float64,
+            usecols=usecols, skip_blank_lines=True, encoding="latin-1",
+            names=list(range(ncols)) if ncols is not None else None,
+        )
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, OverflowError, IndexError) as exc:
+        line, what = _locate(block, sep, ncols, decimal, first_line, usecols)
+        raise FormatError(what or f"the numeric block cannot be parsed ({exc})", path=path, line=line,
+                          hint="the file is damaged or not in the stated format") from None
+    arr = frame.to_numpy(dtype=float)
+    if arr.size == 0:
+        raise FormatError("no data rows", path=path, line=first_line, hint="the file is truncated")
+    return arr
+
+
+def _locate(block: bytes, sep: str, ncols, decimal: str, first_line: int, usecols) -> tuple[int, str | None]:
+    text = block.decode("latin-1")
+    splitter = re.compile(sep) if len(sep) > 1 else None
+    for i, line in enumerate(text.split("\n")):
+        s = line.strip("\r\n")
+        if not s.strip():
+            continue
+        fields = splitter.split(s.strip()) if splitter else s.split(sep)
+        if ncols is not None and len(fields) > ncols:
+            return first_line + i, f"{len(fields)} fields, expected {ncols}"
+        cols = usecols if usecols is not None else range(len(fields))
+        for c in cols:
+            if c >= len(fields):
+                continue
+            v = fields[c].strip()
+            if not v:
+                continue
+            try:
+                float(v.replace(decimal, ".") if decimal != "." else v)
+            except ValueError:
+                return first_line + i, f"field {c + 1} {v[:30]!r} is not a number"
+    return first_line, None

@@ -1,0 +1,306 @@
+"""JPK binary, Asylum ``.ibw``, afmformats HDF5 and TSV through :mod:`afmformats` (MIT), fixed up.
+
+What the adapter fixes (SPEC section 3):
+
+* afmformats' errors derive from :class:`BaseException`; they are caught by name and re-raised as
+  afmpipe errors (a missing spring constant or sensitivity becomes a
+  :class:`~afmpipe.errors.MetadataError` naming the manifest key, or is filled from the manifest).
+* ``.ibw`` curves come back with every point labelled approach: they are split at the wave note's
+  ``Indexes`` / ``Direction`` (Direction 1 = extend, -1 = retract, 0 = dwell).
+* JPK time stamps carry a UTC offset (``2016-03-31 17:51:14.543 +0200``) that afmformats drops;
+  the adapter reads it from the archive so the time is exact without the manifest's zone.
+* SI-labelled fields are checked: a height or force column whose values cannot be in metres or
+  newtons (beyond 1 cm or 10 mN) is refused rather than trusted.
+* The force is turned back into the rawest deflection (volts = F / (k s), with the k and s that
+  afmformats used), so a recalibration changes the force without re-reading.
+
+Segments: force-distance 0/1 -> approach/retract; creep compliance 0/1/2 -> approach/dwell/retract;
+stress relaxation 0/1/2/3 -> approach/approach/dwell/retract.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import re
+import zipfile
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FormatError, MetadataError
+from ._dataset import RawCurve
+from ._util import guard
+
+__all__ = ["parse_afmformats", "sniff_jpk", "sniff_ibw", "sniff_hdf5", "sniff_tab", "AFMFORMATS_ERRORS"]
+
+#: afmformats' exception classes (all derive from BaseException), caught by name.
+AFMFORMATS_ERRORS = frozenset(
+    {
+        "AFMFileFormatError",
+        "DataFileBrokenError",
+        "FileFormatNotSupportedError",
+        "FileFormatMetaDataError",
+        "InvalidFileFormatError",
+        "MissingMetaDataError",
+    }
+)
+_META_KEYS = {"spring constant": "probe.spring_constant", "sensitivity": "probe.deflection_sensitivity"}
+_HINTS = {
+    "probe.spring_constant": 'add to session.toml: [probe] spring_constant = "40 N/m"',
+    "probe.deflection_sensitivity": 'add to session.toml: [probe] deflection_sensitivity = "50 nm/V"',
+}
+_SEGMENT_MAPS = {
+    "force-distance": np.array([0, 2], dtype=np.int8),
+    "creep-compliance": np.array([0, 1, 2], dtype=np.int8),
+    "stress-relaxation": np.array([0, 0, 1, 2], dtype=np.int8),
+}
+_MAX_HEIGHT = 1e-2  # m: no AFM piezo moves a centimetre
+_MAX_FORCE = 1e-2  # N
+
+
+def sniff_jpk(head: bytes, suffix: str) -> bool:
+    """JPK archives are zip files with a ``.jpk-*`` suffix."""
+    return head.startswith(b"PK\x03\x04") and suffix in (".jpk-force", ".jpk-force-map", ".jpk-qi-data")
+
+
+def sniff_ibw(head: bytes, suffix: str) -> bool:
+    """Igor binary wave: version 5 (or 1-3) in the first two bytes, either byte order."""
+    return suffix == ".ibw" and len(head) > 2 and head[:2] in (b"\x05\x00", b"\x00\x05", b"\x02\x00",
+                                                                b"\x00\x02", b"\x03\x00", b"\x00\x03")
+
+
+def sniff_hdf5(head: bytes, suffix: str) -> bool:
+    """HDF5 signature."""
+    return head.startswith(b"\x89HDF\r\n\x1a\n")
+
+
+def sniff_tab(head: bytes, suffix: str) -> bool:
+    """afmformats' TSV export: ``# BEGIN METADATA`` (JSON) in its comment header."""
+    return b"# BEGIN METADATA" in head[:4096] or (suffix == ".tab" and head.startswith(b"#"))
+
+
+@contextlib.contextmanager
+def _quiet_afmformats():
+    """afmformats logs a traceback for every failed loader; we report the error ourselves."""
+    logger = logging.getLogger("afmformats")
+    old = logger.level
+    logger.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        logger.setLevel(old)
+
+
+def _load(path: Path, meta_override: dict) -> list:
+    import afmformats
+
+    try:
+        with _quiet_afmformats():
+            return list(afmformats.load_data(path, meta_override=meta_override))
+    except (KeyboardInterrupt, SystemExit, GeneratorExit):
+        raise
+    except BaseException as exc:  # noqa: BLE001 - afmformats' errors derive from BaseException
+        name = type(exc).__name__
+        if name == "MissingMetaDataError":
+            keys = list(getattr(exc, "meta_keys", None) or [])
+            if not keys or not isinstance(keys, list | tuple):
+                keys = ["spring constant", "sensitivity"]
+            raise _Missing([str(k) for k in keys]) from None
+        if name in AFMFORMATS_ERRORS:
+            raise FormatError(f"afmformats cannot read it ({name}: {exc})", path=path,
+                              hint="check that the file is complete; re-export it from the instrument") \
+                from None
+        raise FormatError(f"afmformats failed on it ({name}: {exc})", path=path,
+                          hint="the file is damaged or a variant afmformats does not know") from None
+
+
+class _Missing(Exception):
+    def __init__(self, keys: list[str]):
+        super().__init__(", ".join(keys))
+        self.keys = keys
+
+
+def _ibw_split(path: Path, n: int) -> np.ndarray | None:
+    """Segment codes from the .ibw note's ``Indexes`` and ``Direction`` (None if absent)."""
+    from igor2 import binarywave
+
+    wave = binarywave.load(str(path))["wave"]
+    note = wave.get("note", b"")
+    note = note.decode("latin-1") if isinstance(note, bytes) else str(note)
+    fields = {}
+    for line in re.split(r"\r\n|\r|\n", note):
+        if ":" in line:
+            k, v = line.split(":", 1)
+            fields[k.strip()] = v.strip()
+    if "Indexes" not in fields or "Direction" not in fields:
+        return None
+    try:
+        idx = [int(float(x)) for x in fields["Indexes"].split(",") if x.strip()]
+        dirs = [float(x) for x in fields["Direction"].split(",") if x.strip()]
+    except ValueError:
+        raise FormatError("the wave note's Indexes/Direction are not numbers", path=path,
+                          key="Indexes") from None
+    if not idx or len(idx) != len(dirs) or idx != sorted(idx) or idx[0] != 0 or idx[-1] > n - 1:
+        raise FormatError(f"the wave note's Indexes {fields['Indexes']!r} do not fit {n} points",
+                          path=path, key="Indexes")
+    seg = np.zeros(n, dtype=np.int8)
+    # Direction[k] describes the points from Indexes[k-1] to Indexes[k]
+    for k in range(1, len(idx)):
+        d = dirs[k]
+        code = 0 if d > 0 else 2 if d < 0 else 1
+        seg[idx[k - 1] : idx[k] + 1] = code
+    return seg
+
+
+def _jpk_time_stamps(path: Path) -> dict[int, datetime]:
+    """index -> tz-aware start time of each curve in a JPK archive (segment 0's time stamp)."""
+    out: dict[int, datetime] = {}
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for name in zf.namelist():
+                m = re.fullmatch(r"(?:index/(\d+)/)?segments/0/segment-header\.properties", name)
+                if not m:
+                    continue
+                text = zf.read(name).decode("latin-1")
+                t = re.search(r"^force-segment-header\.time-stamp=(.+)$", text, re.M)
+                if not t:
+                    continue
+                stamp = t.group(1).strip().replace("\\:", ":")
+                try:
+                    when = datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S.%f %z")
+                except ValueError:
+                    try:
+                        when = datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S %z")
+                    except ValueError:
+                        continue
+                out[int(m.group(1) or 0)] = when
+    except (zipfile.BadZipFile, OSError, KeyError):
+        return {}
+    return out
+
+
+def _naive_time(meta: dict) -> datetime | None:
+    date, time = meta.get("date"), meta.get("time")
+    if not date or not time:
+        return None
+    for fmt in ("%Y-%m-%d %H:%M:%S.%f", "%Y-%m-%d %H:%M:%S"):
+        try:
+            return datetime.strptime(f"{date} {time}", fmt)
+        except ValueError:
+            continue
+    return None
+
+
+def _check_si(values: np.ndarray, name: str, limit: float, unit: str, path: Path) -> None:
+    finite = values[np.isfinite(values)]
+    if finite.size and np.abs(finite).max() > limit:
+        raise FormatError(
+            f"'{name}' reaches {np.abs(finite).max():.3g}, which cannot be {unit}: the field is labelled SI"
+            " but holds other units",
+            path=path, key=name, hint="export the file again, or convert it to afmpipe's text format",
+        )
+
+
+@guard
+def parse_afmformats(path, data: bytes | None = None, group=None, *, session=None) -> list[RawCurve]:
+    """Read a file through afmformats and fix what it gets wrong (see the module docstring).
+
+    Parameters
+    ----------
+    path
+        The file.
+    data
+        Unused (afmformats opens the path itself).
+    group
+        Unused.
+    session
+        Its probe's spring constant / sensitivity fill in what the file lacks (afmformats cannot
+        compute a force without them).
+
+    Raises
+    ------
+    MetadataError
+        The file lacks a spring constant or sensitivity and the manifest gives none (names the key).
+    FormatError
+        afmformats cannot read the file, or a field's values are not in the units its label says.
+    """
+    path = Path(path)
+    probe = getattr(session, "probe", None)
+    manifest = {
+        "spring constant": getattr(probe, "spring_constant", None),
+        "sensitivity": getattr(probe, "deflection_sensitivity", None),
+    }
+    override: dict = {}
+    try:
+        items = _load(path, override)
+    except _Missing as missing:
+        for key in missing.keys:
+            value = manifest.get(key)
+            if value is None:
+                mkey = _META_KEYS.get(key, key)
+                raise MetadataError(
+                    f"the file holds no {key} and the manifest gives none",
+                    path=path, key=mkey, hint=_HINTS.get(mkey),
+                ) from None
+            override[key] = float(value)
+        try:
+            items = _load(path, override)
+        except _Missing as again:
+            raise MetadataError(f"the file lacks {again}", path=path, key="probe") from None
+    if not items:
+        raise FormatError("afmformats found no curves in the file", path=path)
+
+    suffix = path.suffix.lower()
+    stamps = _jpk_time_stamps(path) if path.name.lower().endswith((".jpk-force", ".jpk-force-map",
+                                                                     ".jpk-qi-data")) else {}
+    raws: list[RawCurve] = []
+    for i, item in enumerate(items):
+        meta = dict(item.metadata)
+        modality = meta.get("imaging mode", getattr(item, "modality", "force-distance"))
+        cols = item.columns
+        hkey = "height (piezo)" if "height (piezo)" in cols else "height (measured)"
+        if hkey not in cols or "force" not in cols or "segment" not in cols:
+            raise FormatError(f"curve {i}: afmformats gives no height/force/segment columns", path=path)
+        height = np.asarray(item[hkey], dtype=float)
+        force = np.asarray(item["force"], dtype=float)
+        seg_af = np.asarray(item["segment"]).astype(np.int64)
+        _check_si(height, hkey, _MAX_HEIGHT, "metres", path)
+        _check_si(force, "force", _MAX_FORCE, "newtons", path)
+        seg_map = _SEGMENT_MAPS.get(modality, _SEGMENT_MAPS["force-distance"])
+        if seg_af.size and (seg_af.min() < 0 or seg_af.max() >= seg_map.size):
+            raise FormatError(f"curve {i}: unexpected segment numbers {sorted(set(seg_af.tolist()))}",
+                              path=path, key="segment")
+        segment = seg_map[seg_af]
+        if suffix == ".ibw":
+            split = _ibw_split(path, height.size)
+            if split is not None:
+                segment = split
+        time = np.asarray(item["time"], dtype=float) if "time" in cols else None
+        k_used = meta.get("spring constant")
+        s_used = meta.get("sensitivity")
+        k_file = None if "spring constant" in override else k_used
+        s_file = None if "sensitivity" in override else s_used
+        if k_used and s_used and np.isfinite(k_used * s_used) and k_used * s_used > 0:
+            deflection, raw_unit = force / (k_used * s_used), "V"
+        else:
+            deflection, raw_unit = force, "N"
+        acquired = stamps.get(int(meta.get("enum", i)), stamps.get(i)) if stamps else None
+        if acquired is None:
+            acquired = _naive_time(meta)
+        grid = None
+        if "grid index x" in meta and "grid index y" in meta:
+            grid = (int(meta["grid index x"]), int(meta["grid index y"]),
+                    float(meta.get("position x", np.nan)), float(meta.get("position y", np.nan)))
+        keep = {k: meta[k] for k in ("instrument", "software", "software version", "curve id",
+                                     "session id", "imaging mode", "feedback mode") if k in meta}
+        keep["height_column"] = hkey
+        raws.append(
+            RawCurve(
+                piezo_height=height, deflection=deflection, segment=segment, raw_unit=raw_unit,
+                time=time, acquired=acquired, spring_constant=k_file, sensitivity=s_file,
+                index_in_file=i, grid=grid, metadata=keep,
+            )
+        )
+    return raws
