@@ -14,6 +14,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
 
 from .errors import AfmpipeError  # noqa: E402
+from .humidity import fit_rh_law  # noqa: E402
 from .manifest import read_manifest  # noqa: E402
 from .store import open_store, read_group, write_group, write_groups  # noqa: E402
 
@@ -25,4 +26,5 @@ __all__ = [
     "read_group",
     "write_group",
     "write_groups",
+    "fit_rh_law",
 ]

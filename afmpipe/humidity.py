@@ -18,17 +18,19 @@ import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import lmfit
 import numpy as np
 import xarray as xr
-from scipy.stats import norm
+from scipy.special import ndtri
 
 from . import materials
 from .constants import GAS_CONSTANT
 from .curves import QUALITY_FLAGS
 from .errors import DataError, MetadataError
+
+if TYPE_CHECKING:  # lmfit is imported when a fit runs (it costs seconds at start-up)
+    import lmfit
 
 __all__ = [
     "kelvin_radius",
@@ -302,6 +304,8 @@ class RHModel:
 
     def lmfit_model(self) -> lmfit.Model:
         """The lmfit wrapper (``rh`` is the independent variable)."""
+        import lmfit
+
         return lmfit.Model(self.func, independent_vars=["rh"], name=self.name)
 
 
@@ -1121,7 +1125,7 @@ def fit_rh_law(
 
     rh_c_fit = fit.values.get("rh_c", np.nan)
     rh_c_se = fit.stderr.get("rh_c", np.nan)
-    zq = float(norm.ppf(0.5 + ci / 2))
+    zq = float(ndtri(0.5 + ci / 2))
     wald = (rh_c_fit - zq * rh_c_se, rh_c_fit + zq * rh_c_se)
     if np.isfinite(rh_c_ci_boot[0]):
         # percentile bootstrap, widened to contain the Wald interval where that is wider: the
