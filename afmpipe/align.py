@@ -18,7 +18,7 @@ from zoneinfo import ZoneInfo
 
 import numpy as np
 
-__all__ = ["instrument_time_to_utc", "local_times_to_utc"]
+__all__ = ["instrument_time_to_utc", "local_times_to_utc", "detect_plateaus", "rh_at", "align"]
 
 
 def instrument_time_to_utc(t: datetime, timezone: str = "UTC", clock_offset: float = 0.0) -> np.datetime64:
@@ -60,3 +60,199 @@ def local_times_to_utc(
         idx = idx.tz_convert("UTC").tz_localize(None)
     out = idx.values.astype("datetime64[ns]")
     return out - np.timedelta64(int(round(float(clock_offset) * 1e9)), "ns")
+
+
+def detect_plateaus(
+    time: np.ndarray,
+    rh: np.ndarray,
+    valid: np.ndarray | None = None,
+    *,
+    rate: float = 0.01,
+    min_duration: float = 120.0,
+    max_gap: float = 120.0,
+    window: float = 60.0,
+) -> np.ndarray:
+    """Plateau id per log sample (0, 1, ... in time order; -1 in transitions, gaps and invalid samples).
+
+    The lab steps RH and waits. The RH rate at each sample is the slope of RH between
+    ``t - window`` and ``t + window`` (linear interpolation of the valid samples, which smooths the
+    logger's quantisation noise); a sample is steady where ``|rate| < rate``. A plateau is a run of
+    steady samples without a gap longer than ``max_gap`` that lasts at least ``min_duration``.
+
+    Parameters
+    ----------
+    time
+        ``datetime64[ns]`` sample times, sorted.
+    rh
+        RH [percent].
+    valid
+        Usable samples (others are never part of a plateau).
+    rate
+        Largest |dRH/dt| [percent/s] on a plateau.
+    min_duration, max_gap, window
+        [s].
+    """
+    n = len(time)
+    out = np.full(n, -1, dtype=np.int64)
+    ok = np.isfinite(rh) if valid is None else (np.asarray(valid, bool) & np.isfinite(rh))
+    if ok.sum() < 2:
+        return out
+    t = (np.asarray(time, "datetime64[ns]").astype(np.int64) - np.asarray(time, "datetime64[ns]")[0].astype(
+        np.int64)) / 1e9
+    tv, rv = t[ok], np.asarray(rh, float)[ok]
+    lo = np.clip(t - window, tv[0], tv[-1])
+    hi = np.clip(t + window, tv[0], tv[-1])
+    span = hi - lo
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = (np.interp(hi, tv, rv) - np.interp(lo, tv, rv)) / span
+    # a window that straddles a long gap says nothing about the rate
+    idx_lo = np.searchsorted(tv, lo, side="left")
+    idx_hi = np.searchsorted(tv, hi, side="right") - 1
+    gaps = np.zeros(n, dtype=bool)
+    if tv.size > 1:
+        big = np.diff(tv) > max_gap
+        cum = np.concatenate([[0], np.cumsum(big)])
+        gaps = cum[np.clip(idx_hi, 0, tv.size - 1)] != cum[np.clip(idx_lo, 0, tv.size - 1)]
+    steady = ok & (span > 0) & (np.abs(slope) < rate) & ~gaps
+    next_id = 0
+    i = 0
+    while i < n:
+        if not steady[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and steady[j + 1] and t[j + 1] - t[j] <= max_gap:
+            j += 1
+        if t[j] - t[i] >= min_duration:
+            out[i : j + 1] = next_id
+            next_id += 1
+        i = j + 1
+    return out
+
+
+def rh_at(
+    times: np.ndarray,
+    log_time: np.ndarray,
+    values: np.ndarray,
+    max_gap: float,
+) -> np.ndarray:
+    """``values`` of the log at ``times`` (both ``datetime64[ns]``), NaN where no sample is near.
+
+    Linear between the two neighbouring samples when they are at most ``max_gap`` apart; otherwise
+    (a long gap, or beyond either end of the log) the nearest sample's value if it is within
+    ``max_gap / 2``, else NaN. Never extrapolated across a long gap.
+    """
+    times = np.asarray(times, "datetime64[ns]")
+    out = np.full(times.shape, np.nan)
+    lt = np.asarray(log_time, "datetime64[ns]")
+    v = np.asarray(values, float)
+    ok = np.isfinite(v)
+    lt, v = lt[ok], v[ok]
+    have = ~np.isnat(times)
+    if lt.size == 0 or not have.any():
+        return out
+    t0 = lt[0]
+    x = (lt - t0).astype(np.int64) / 1e9
+    q = (times[have] - t0).astype(np.int64) / 1e9
+    right = np.searchsorted(x, q, side="left")
+    left = right - 1
+    r_ok = right < x.size
+    l_ok = left >= 0
+    ri = np.clip(right, 0, x.size - 1)
+    li = np.clip(left, 0, x.size - 1)
+    res = np.full(q.shape, np.nan)
+    exact = r_ok & (x[ri] == q)
+    res[exact] = v[ri][exact]
+    both = r_ok & l_ok & ~exact & ((x[ri] - x[li]) <= max_gap)
+    w = np.zeros(q.shape)
+    denom = x[ri] - x[li]
+    np.divide(q - x[li], denom, out=w, where=both & (denom > 0))
+    res[both] = (v[li] + w * (v[ri] - v[li]))[both]
+    rest = ~exact & ~both
+    d_l = np.where(l_ok, q - x[li], np.inf)
+    d_r = np.where(r_ok, x[ri] - q, np.inf)
+    near_l = rest & (d_l <= d_r) & (d_l <= max_gap / 2)
+    near_r = rest & (d_r < d_l) & (d_r <= max_gap / 2)
+    res[near_l] = v[li][near_l]
+    res[near_r] = v[ri][near_r]
+    out[have] = res
+    return out
+
+
+def align(curves, rh_log, alignment=None):
+    """Tag each curve with the RH and temperature at its acquisition time (SPEC section 3).
+
+    Parameters
+    ----------
+    curves
+        Force-curve Dataset (``acquired`` in UTC).
+    rh_log
+        RH log Dataset (dim ``time`` UTC, ``rh``, ``temperature``, ``valid``).
+    alignment
+        :class:`~afmpipe.manifest.Alignment` (max_gap, window, plateau_rate, plateau_min_duration);
+        the defaults when None.
+
+    Returns
+    -------
+    (curves, rh_log)
+        ``curves`` with ``rh`` [percent], ``temperature`` [K], ``rh_spread`` [percent] (max - min of
+        RH within +- window, the interpolated value included), ``plateau`` (-1 in transitions) and
+        the ``quality`` bits ``rh_transition`` (not on a plateau) and ``no_rh`` (no acquisition time,
+        or no RH sample near it) set; curves are flagged, never dropped. ``rh_log`` with its
+        per-sample ``plateau``.
+    """
+    import xarray as xr
+
+    from .curves import QUALITY_FLAGS, quality_attrs
+    from .manifest import Alignment
+
+    al = alignment or Alignment()
+    n = curves.sizes.get("curve", 0)
+    lt = rh_log["time"].values if "time" in rh_log else np.array([], "datetime64[ns]")
+    valid = rh_log["valid"].values.astype(bool) if "valid" in rh_log else np.ones(lt.size, bool)
+    rh_v = np.where(valid, rh_log["rh"].values, np.nan) if lt.size else np.array([])
+    t_v = np.where(valid, rh_log["temperature"].values, np.nan) if lt.size else np.array([])
+    plate = detect_plateaus(lt, rh_v, valid, rate=al.plateau_rate, min_duration=al.plateau_min_duration,
+                            max_gap=al.max_gap, window=al.window)
+    log_out = rh_log.copy()
+    log_out["plateau"] = ("time", plate, {"long_name": "plateau id (-1: transition, gap or invalid)"})
+    log_out.attrs.update({"plateau_rate_percent_per_s": al.plateau_rate,
+                          "plateau_min_duration_s": al.plateau_min_duration})
+
+    acq = curves["acquired"].values.astype("datetime64[ns]") if n else np.array([], "datetime64[ns]")
+    rh = rh_at(acq, lt, rh_v, al.max_gap)
+    temp = rh_at(acq, lt, t_v, al.max_gap)
+    spread = np.full(n, np.nan)
+    pid = np.full(n, -1, dtype=np.int64)
+    ok_log = np.isfinite(rh_v)
+    ltv, rv, pv = lt[ok_log], rh_v[ok_log], plate[ok_log]
+    win = np.timedelta64(int(round(al.window * 1e9)), "ns")
+    for i in range(n):
+        if not np.isfinite(rh[i]):
+            continue
+        a = np.searchsorted(ltv, acq[i] - win, side="left")
+        b = np.searchsorted(ltv, acq[i] + win, side="right")
+        vals = np.concatenate([rv[a:b], [rh[i]]])
+        spread[i] = float(vals.max() - vals.min())
+        # on a plateau when the samples on both sides of the curve time belong to the same plateau
+        k = np.searchsorted(ltv, acq[i], side="left")
+        cand = {int(pv[j]) for j in (k - 1, k) if 0 <= j < ltv.size
+                and abs((ltv[j] - acq[i]).astype(np.int64)) / 1e9 <= al.max_gap}
+        if len(cand) == 1 and -1 not in cand:
+            pid[i] = cand.pop()
+    quality = curves["quality"].values.astype(np.uint16) if "quality" in curves else np.zeros(n, np.uint16)
+    no_rh = ~np.isfinite(rh)
+    transition = ~no_rh & (pid < 0)
+    quality = quality & ~np.uint16(QUALITY_FLAGS["no_rh"] | QUALITY_FLAGS["rh_transition"])
+    quality = (quality | np.where(no_rh, QUALITY_FLAGS["no_rh"], 0)
+               | np.where(transition, QUALITY_FLAGS["rh_transition"], 0)).astype(np.uint16)
+    out = curves.assign(
+        rh=xr.Variable("curve", rh, {"units": "percent", "long_name": "relative humidity at acquisition"}),
+        temperature=xr.Variable("curve", temp, {"units": "K", "long_name": "temperature at acquisition"}),
+        rh_spread=xr.Variable("curve", spread, {"units": "percent",
+                                                "long_name": f"RH max - min within +-{al.window:g} s"}),
+        plateau=xr.Variable("curve", pid, {"long_name": "RH plateau id (-1: transition or no RH)"}),
+        quality=xr.Variable("curve", quality, quality_attrs()),
+    )
+    out.attrs.update({"alignment_max_gap_s": al.max_gap, "alignment_window_s": al.window})
+    return out, log_out

@@ -102,6 +102,7 @@ register(Reader("afm-workshop", (".csv",), ".vendor_text", "parse_workshop", "sn
 register(Reader("chiaro", (".txt",), ".vendor_text", "parse_chiaro", "sniff_chiaro"))
 register(Reader("ntmdt", (".txt",), ".vendor_text", "parse_ntmdt", "sniff_ntmdt"))
 register(Reader("zip", (".zip",), ".vendor_text", "parse_zip", "sniff_zip"))
+register(Reader("columns", (".csv", ".txt", ".dat"), ".columns", "parse_columns"))
 register(Reader("jpk", (".jpk-force", ".jpk-force-map", ".jpk-qi-data"), ".afmformats_adapter",
                 "parse_afmformats", "sniff_jpk", needs_bytes=False))
 register(Reader("ibw", (".ibw",), ".afmformats_adapter", "parse_afmformats", "sniff_ibw", needs_bytes=False))

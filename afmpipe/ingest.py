@@ -1,0 +1,329 @@
+"""A session folder -> force curves (aligned to the RH log), the RH log, the rejected files.
+
+:func:`read_session` reads; :func:`ingest_session` also writes the store's
+``/quasi_static/force_curves`` (compressed), ``/quasi_static/rh_log`` and ``/quasi_static/rejected``
+in one atomic write. Files are taken in sorted order of their path relative to the session folder,
+curves in file order, so the same inputs give the same Dataset. Ingest is incremental: a file whose
+sha256 is already in the store (read with the same manifest settings) is not read again.
+"""
+
+from __future__ import annotations
+
+import glob as globmod
+import hashlib
+import json
+import sys
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from .align import align
+from .errors import AfmpipeError, StoreError
+from .io import concat_curves, empty_curves, read_curves
+from .io.rhlog import read_rh_logs
+from .manifest import MANIFEST_NAME, FileGroup, Session, read_manifest
+
+__all__ = ["IngestResult", "read_session", "ingest_session", "session_files", "GROUPS"]
+
+#: Store groups written by ingest.
+GROUPS = {
+    "force_curves": "/quasi_static/force_curves",
+    "rh_log": "/quasi_static/rh_log",
+    "rejected": "/quasi_static/rejected",
+}
+_ALIGNED = ("rh", "temperature", "rh_spread", "plateau", "quality")
+
+
+@dataclass
+class IngestResult:
+    """What a session yields.
+
+    Attributes
+    ----------
+    curves
+        Force-curve Dataset (:mod:`afmpipe.curves` schema) aligned to the RH log.
+    rh_log
+        The merged, cleaned RH log with per-sample ``plateau``.
+    rejected
+        Dataset with dim ``rejected``: ``file``, ``kind``, ``reason`` (one line each).
+    warnings
+        Non-fatal notes (file: message), e.g. an ambiguous date left unset.
+    inputs
+        Relative path -> sha256 of every input file (curves and logs, rejected ones too).
+    reused
+        Relative paths whose curves came from the store instead of being re-read.
+    """
+
+    curves: xr.Dataset
+    rh_log: xr.Dataset
+    rejected: xr.Dataset
+    warnings: list[str] = field(default_factory=list)
+    inputs: dict[str, str] = field(default_factory=dict)
+    reused: list[str] = field(default_factory=list)
+
+    @property
+    def n_rejected(self) -> int:
+        """Number of rejected files."""
+        return int(self.rejected.sizes.get("rejected", 0))
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()
+
+
+_Files = list[tuple[str, Path, FileGroup]]
+
+
+def session_files(session: Session) -> tuple[_Files, _Files]:
+    """Curve files and RH-log files of a session: ``(relative path, path, group)``, sorted by path.
+
+    A file matched by several groups belongs to the first; a file matched as an RH log is never a curve
+    file; the manifest itself is neither.
+    """
+    root = Path(session.root)
+
+    def match(groups: Iterable[FileGroup]) -> dict[str, tuple[Path, FileGroup]]:
+        out: dict[str, tuple[Path, FileGroup]] = {}
+        for g in groups:
+            for p in sorted(globmod.glob(str(root / g.glob), recursive=True)):
+                path = Path(p)
+                if not path.is_file() or path.name == MANIFEST_NAME:
+                    continue
+                rel = path.relative_to(root).as_posix()
+                out.setdefault(rel, (path, g))
+        return out
+
+    logs = match(session.rh_logs)
+    curves = {k: v for k, v in match(session.curves).items() if k not in logs}
+    return ([(k, *curves[k]) for k in sorted(curves)], [(k, *logs[k]) for k in sorted(logs)])
+
+
+def _settings_fingerprint(session: Session) -> str:
+    """What else than the bytes decides a file's curves: calibration and the curve groups' settings."""
+    groups = [
+        {"glob": g.glob, "format": g.format, "timezone": g.timezone, "clock_offset": g.clock_offset,
+         "columns": dict(g.columns), "options": {k: str(v) for k, v in dict(g.options).items()}}
+        for g in session.curves
+    ]
+    probe = {"k": session.probe.spring_constant, "s": session.probe.deflection_sensitivity,
+             "mode": session.probe.calibration}
+    return json.dumps({"groups": groups, "probe": probe}, sort_keys=True, default=str)
+
+
+def _rejected_dataset(rows: list[tuple[str, str, str]]) -> xr.Dataset:
+    files = np.array([r[0] for r in rows], dtype=object)
+    kinds = np.array([r[1] for r in rows], dtype=object)
+    reasons = np.array([r[2] for r in rows], dtype=object)
+    return xr.Dataset(
+        {
+            "file": ("rejected", files, {"long_name": "file relative to the session folder"}),
+            "kind": ("rejected", kinds, {"long_name": "error kind"}),
+            "reason": ("rejected", reasons, {"long_name": "what is wrong and what to do"}),
+        }
+    )
+
+
+def _split_by_file(ds: xr.Dataset) -> dict[str, xr.Dataset]:
+    """Stored force curves -> sha256 -> that file's curves (alignment variables dropped)."""
+    if ds is None or ds.sizes.get("curve", 0) == 0 or "file_sha256" not in ds:
+        return {}
+    ds = ds.drop_vars([v for v in _ALIGNED if v in ds])
+    sha = ds["file_sha256"].values.astype(str)
+    out = {}
+    for s in np.unique(sha):
+        idx = np.flatnonzero(sha == s)
+        part = ds.isel(curve=idx)
+        n = int(part["length"].max()) if part.sizes["curve"] else 0
+        out[s] = part.isel(sample=slice(0, n))
+    return out
+
+
+def read_session(
+    session: str | Path | Session,
+    *,
+    strict: bool = False,
+    reuse: xr.Dataset | None = None,
+    reuse_fingerprint: str | None = None,
+    on_reject: Callable[[AfmpipeError | str], None] | None = None,
+    progress: bool | None = None,
+) -> IngestResult:
+    """Read a session: every curve file and RH log, aligned (SPEC sections 2, 3).
+
+    Parameters
+    ----------
+    session
+        The session folder, its ``session.toml``, or a :class:`~afmpipe.manifest.Session`.
+    strict
+        Stop at the first rejected file (raise its error) instead of going on.
+    reuse
+        Force curves already ingested (the store's ``force_curves``): files whose sha256 appears there
+        are taken from it instead of being read, if ``reuse_fingerprint`` matches this session's settings.
+    reuse_fingerprint
+        The settings fingerprint ``reuse`` was read with (stored in its attributes by
+        :func:`ingest_session`); None accepts ``reuse`` as it is.
+    on_reject
+        Called with each rejected file's error as it happens (the CLI prints it).
+    progress
+        Show a progress bar (default: when stderr is a terminal).
+
+    Returns
+    -------
+    IngestResult
+
+    Raises
+    ------
+    ManifestError
+        If the manifest is missing or malformed.
+    AfmpipeError
+        With ``strict``, the first file's error.
+    """
+    sess = session if isinstance(session, Session) else read_manifest(session)
+    curve_files, log_files = session_files(sess)
+    fingerprint = _settings_fingerprint(sess)
+    stored = {}
+    if reuse is not None and (reuse_fingerprint is None or reuse_fingerprint == fingerprint):
+        stored = _split_by_file(reuse)
+    rejected: list[tuple[str, str, str]] = []
+    warnings: list[str] = []
+    inputs: dict[str, str] = {}
+    reused: list[str] = []
+    parts: list[xr.Dataset] = []
+
+    def reject(rel: str, exc: AfmpipeError) -> None:
+        if exc.path is None:
+            exc.path = rel
+        rejected.append((rel, exc.kind, exc.one_line()))
+        if on_reject is not None:
+            on_reject(exc)
+        if strict:
+            raise exc
+
+    if progress is None:
+        progress = sys.stderr.isatty()
+    iterator: Iterable = curve_files
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(curve_files, desc="curves", unit="file", file=sys.stderr)
+    for rel, path, group in iterator:
+        try:
+            sha = _sha256(path)
+        except OSError as exc:
+            from .errors import FormatError
+
+            reject(rel, FormatError(f"cannot read the file ({exc.strerror})", path=rel))
+            continue
+        inputs[rel] = sha
+        if sha in stored:
+            part = stored[sha].copy()
+            part["file"] = ("curve", np.full(part.sizes["curve"], rel, dtype=object))
+            parts.append(part)
+            reused.append(rel)
+            continue
+        try:
+            ds = read_curves(path, group, sess, relpath=rel)
+        except AfmpipeError as exc:
+            exc.path = rel if exc.path in (None, str(path)) else exc.path.replace(str(path), rel)
+            reject(rel, exc)
+            continue
+        for m in ds["metadata"].values:
+            note = json.loads(m).get("warning") if m else None
+            if note and f"{rel}: {note}" not in warnings:
+                warnings.append(f"{rel}: {note}")
+        parts.append(ds)
+
+    curves = concat_curves(parts) if parts else empty_curves()
+    if curves.sizes.get("curve", 0):
+        order = np.lexsort((curves["index_in_file"].values, curves["file"].values.astype(str)))
+        curves = curves.isel(curve=order)
+
+    for rel, path, _ in log_files:
+        try:
+            inputs[rel] = _sha256(path)
+        except OSError:
+            pass
+    rh_log, rh_rejected = read_rh_logs([(p, g) for _, p, g in log_files], names=[r for r, _, _ in log_files])
+    for rel, exc in rh_rejected:
+        exc.path = rel
+        reject(rel, exc)
+    curves, rh_log = align(curves, rh_log, sess.alignment)
+    curves.attrs["ingest_settings"] = fingerprint
+    curves.attrs["session"] = sess.name
+    rejected.sort(key=lambda r: r[0])
+    return IngestResult(curves=curves, rh_log=rh_log, rejected=_rejected_dataset(rejected),
+                        warnings=warnings, inputs=inputs, reused=reused)
+
+
+def _encode_curves(ds: xr.Dataset) -> xr.Dataset:
+    """Compression and chunking of the force curves for the store."""
+    ds = ds.copy()
+    n_curve, n_sample = ds.sizes.get("curve", 0), ds.sizes.get("sample", 0)
+    for var in ds.data_vars.values():
+        if var.dims == ("curve", "sample") and n_curve and n_sample:
+            var.encoding.update({"zlib": True, "complevel": 4, "shuffle": True,
+                                 "chunksizes": (min(n_curve, 64), min(n_sample, 16384))})
+    return ds
+
+
+def ingest_session(
+    session: str | Path | Session,
+    store_path: str | Path,
+    *,
+    strict: bool = False,
+    on_reject: Callable[[AfmpipeError | str], None] | None = None,
+    progress: bool | None = None,
+) -> IngestResult:
+    """Read a session and write its curves, RH log and rejected files to the store, atomically.
+
+    Files already in the store's ``force_curves`` (same sha256, same manifest settings) are reused, not
+    re-read, so adding files to a session adds only their curves. Provenance: ``session.parameters()``
+    and every input's sha256.
+
+    Raises
+    ------
+    StoreLockedError
+        If another writer holds the store.
+    StoreError
+        If the store exists but cannot be read or written.
+    """
+    from .store import read_group, write_groups
+
+    sess = session if isinstance(session, Session) else read_manifest(session)
+    store_path = Path(store_path)
+    reuse, fingerprint = None, None
+    if store_path.exists():
+        try:
+            reuse = read_group(store_path, GROUPS["force_curves"])
+            fingerprint = reuse.attrs.get("ingest_settings")
+            if fingerprint is None:
+                reuse = None
+        except StoreError as exc:
+            if "no group" not in exc.message:
+                raise
+    result = read_session(sess, strict=strict, reuse=reuse, reuse_fingerprint=fingerprint,
+                          on_reject=on_reject, progress=progress)
+    rejected = result.rejected
+    if rejected.sizes.get("rejected", 0) == 0:
+        # netCDF cannot hold an empty string variable reliably; store one placeholder-free empty dim
+        rejected = xr.Dataset({"file": ("rejected", np.array([], dtype=str)),
+                               "kind": ("rejected", np.array([], dtype=str)),
+                               "reason": ("rejected", np.array([], dtype=str))})
+    rejected.attrs["n_rejected"] = result.n_rejected
+    write_groups(
+        store_path,
+        {
+            GROUPS["force_curves"]: _encode_curves(result.curves),
+            GROUPS["rh_log"]: result.rh_log,
+            GROUPS["rejected"]: rejected,
+        },
+        parameters=sess.parameters(),
+        inputs=result.inputs,
+    )
+    return result

@@ -1,0 +1,168 @@
+"""The generic column reader: any vendor's ASCII export, driven by the manifest's column map.
+
+.. code-block:: toml
+
+    [[curves]]
+    glob = "export/*.csv"
+    format = "columns"                      # chosen automatically when a column map is given
+    columns = { "Z (nm)" = "piezo_height", "Defl (V)" = "deflection", "Seg" = "segment" }
+    # optional:
+    units = { "Z (nm)" = "nm" }             # else taken from "(unit)" or "[unit]" in the name
+    delimiter = ","                         # else guessed: tab, comma, semicolon, whitespace
+    decimal = ","                           # decimal comma
+    height_grows_toward_sample = true       # piezo_height = -value
+    acquired = "2026-03-01T10:15:30"        # the files have no time of their own
+
+Targets: ``piezo_height`` (or ``height``), ``deflection`` (V, a length or a force by its unit),
+``time``, ``segment`` (approach/dwell/retract, extend/pause, or 0/1/2). Without a segment column the
+curve is split at its closest approach (the minimum of ``piezo_height``). Rows before the header row
+(the first line naming every mapped column) are skipped.
+"""
+
+from __future__ import annotations
+
+import re
+from datetime import datetime
+
+import numpy as np
+
+from ..errors import FormatError, ManifestError
+from ._dataset import RawCurve
+from ._text import normalize_newlines, numeric_table
+from ._util import decode_text, guard, unit_factor
+
+__all__ = ["parse_columns", "sniff"]
+
+_TARGETS = {"piezo_height", "height", "deflection", "time", "segment", "force"}
+_UNIT_IN_NAME = re.compile(r"[\(\[]\s*([^\)\]]+?)\s*[\)\]]\s*$")
+_SEGMENT_WORDS = {"approach": 0, "extend": 0, "ext": 0, "0": 0, "dwell": 1, "pause": 1, "hold": 1, "1": 1,
+                  "retract": 2, "ret": 2, "2": 2}
+
+
+_EXAMPLE = 'e.g. columns = { "Z (nm)" = "piezo_height", "Defl (V)" = "deflection" }'
+
+
+def sniff(head: bytes, suffix: str) -> bool:
+    """Never by content: the generic reader is chosen by a column map in the manifest."""
+    return False
+
+
+def _guess_delimiter(line: str) -> str:
+    for d in ("\t", ",", ";"):
+        if d in line:
+            return d
+    return r"\s+"
+
+
+@guard
+def parse_columns(path, data: bytes | None = None, group=None, *, session=None) -> list[RawCurve]:
+    """Read a column export with the ``columns`` map of its ``[[curves]]`` table.
+
+    Raises
+    ------
+    ManifestError
+        The map names an unknown target or lacks ``piezo_height``/``deflection``.
+    FormatError
+        No header row names the mapped columns, a unit is unknown, a value is not a number (with line).
+    """
+    columns = dict(getattr(group, "columns", None) or {})
+    options = dict(getattr(group, "options", None) or {})
+    for name, target in columns.items():
+        if target not in _TARGETS:
+            raise ManifestError(f"column {name!r} maps to unknown {target!r}", key="curves.columns",
+                                hint=f"targets: {', '.join(sorted(_TARGETS))}")
+    targets = {("piezo_height" if t == "height" else "deflection" if t == "force" else t): n
+               for n, t in columns.items()}
+    for req in ("piezo_height", "deflection"):
+        if req not in targets:
+            raise ManifestError(f"the column map has no {req!r}", key="curves.columns",
+                                hint=_EXAMPLE)
+    if data is None:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    if b"\x00" in data:
+        decode_text(data, path)  # raises, naming the line
+    data = normalize_newlines(data)
+    enc = options.get("encoding", "utf-8")
+    # find the header row
+    pos, lineno, header_fields, delim = 0, 0, None, options.get("delimiter")
+    while pos < len(data):
+        end = data.find(b"\n", pos)
+        end = len(data) if end < 0 else end
+        lineno += 1
+        try:
+            line = data[pos:end].decode(enc)
+        except (UnicodeDecodeError, LookupError):
+            line = data[pos:end].decode("latin-1")
+        d = delim or _guess_delimiter(line)
+        fields = [f.strip().strip('"') for f in (re.split(d, line.strip()) if d == r"\s+" else line.split(d))]
+        if all(name in fields for name in columns):
+            header_fields, delim = fields, d
+            pos = end + 1
+            break
+        pos = end + 1
+    if header_fields is None:
+        raise FormatError(f"no header row names all mapped columns ({', '.join(columns)})", path=path,
+                          key="columns", hint="check the names in the manifest's columns map")
+    units = dict(options.get("units", {}) or {})
+    idx, factors, kinds = {}, {}, {}
+    for target, name in targets.items():
+        if target == "segment":
+            idx[target] = header_fields.index(name)
+            continue
+        unit = units.get(name)
+        if unit is None:
+            m = _UNIT_IN_NAME.search(name)
+            unit = m.group(1) if m else None
+        if unit is None:
+            raise FormatError(f"column {name!r} has no unit", path=path, key="units",
+                              hint=f'add units = {{ "{name}" = "nm" }} to its [[curves]] table')
+        kinds[target], factors[target] = unit_factor(unit)
+        idx[target] = header_fields.index(name)
+    if kinds["piezo_height"] != "m":
+        raise FormatError(f"{targets['piezo_height']!r} is not a length", path=path, key="units")
+    if kinds["deflection"] not in ("V", "m", "N"):
+        raise FormatError(f"{targets['deflection']!r} is not in V, a length or a force", path=path,
+                          key="units")
+    if "time" in kinds and kinds["time"] != "s":
+        raise FormatError(f"{targets['time']!r} is not a time", path=path, key="units")
+    block = data[pos:]
+    numeric = [idx[t] for t in idx if t != "segment"]
+    arr = numeric_table(block, sep=delim, ncols=len(header_fields), path=path, first_line=lineno + 1,
+                        decimal=options.get("decimal", "."), usecols=sorted(numeric))
+    order = sorted(numeric)
+    col = {t: arr[:, order.index(idx[t])] for t in idx if t != "segment"}
+    height = col["piezo_height"] * factors["piezo_height"]
+    if options.get("height_grows_toward_sample", False):
+        height = -height
+    if "segment" in idx:
+        import io
+
+        import pandas as pd
+
+        seg_raw = pd.read_csv(io.BytesIO(block), sep=delim, header=None, usecols=[idx["segment"]],
+                              dtype=str, engine="c", skip_blank_lines=True,
+                              names=list(range(len(header_fields))), encoding="latin-1").iloc[:, 0]
+        words = seg_raw.str.strip().str.lower().to_numpy()
+        codes = np.array([_SEGMENT_WORDS.get(w, -9) if isinstance(w, str) else -9 for w in words], np.int8)
+        if (codes < 0).any():
+            bad = int(np.flatnonzero(codes < 0)[0])
+            raise FormatError(f"unknown segment {words[bad]!r}", path=path, line=lineno + 1 + bad,
+                              key=targets["segment"], hint="segments are approach, dwell or retract")
+        segment = codes
+    else:
+        turn = int(np.nanargmin(height)) if np.isfinite(height).any() else 0
+        segment = np.full(height.size, 2, np.int8)
+        segment[: turn + 1] = 0
+    acquired = None
+    if "acquired" in options:
+        try:
+            acquired = datetime.fromisoformat(str(options["acquired"]))
+        except ValueError:
+            raise ManifestError(f"acquired {options['acquired']!r} is not ISO 8601",
+                                key="curves.acquired") from None
+    return [RawCurve(
+        piezo_height=height, deflection=col["deflection"] * factors["deflection"], segment=segment,
+        raw_unit=kinds["deflection"], time=col["time"] * factors["time"] if "time" in col else None,
+        acquired=acquired, metadata={"columns": columns},
+    )]
