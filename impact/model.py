@@ -229,8 +229,9 @@ def choose_regime(y, p: Mapping[str, Any]) -> np.ndarray:
 def _regime_q(h, v, p):
     """``(Re_f - 1)/(Re_f + 1)`` in [-1, 1], computed without dividing by mu."""
     num = fl.film_reynolds_excess(h, v, p["r"], p["rho_f"], p["mu"])
-    den = num + 4.0 * p["mu"]
-    return num / np.where(np.abs(den) > TINY, den, TINY)
+    den = num + 4.0 * p["mu"]  # = rho_f |v| sqrt(r h) + 2 mu >= 0
+    # no liquid at all (rho_f = mu = 0): both regimes exert nothing; call it lubrication
+    return np.where(den > TINY, num / np.where(den > TINY, den, 1.0), -1.0)
 
 
 def _event(direction: int):
@@ -311,6 +312,7 @@ class ImpactResult:
 
     ``works`` holds the work of each term summed over stages I and III, ``works_stage1`` and
     ``works_stage3`` per stage. ``closure`` is ``sum over stages |m/2 (v_end^2 - v_start^2) - sum W|``.
+    ``regimes`` lists every regime entered: ``(stage, t, h, code)``.
     """
 
     v0: float
@@ -328,6 +330,7 @@ class ImpactResult:
     duration_stage1: float
     duration_stage3: float
     message: str = ""
+    regimes: list[tuple[int, float, float, float]] = field(default_factory=list)
     history: dict[int, tuple[np.ndarray, np.ndarray]] | None = field(default=None, repr=False)
 
     @property
@@ -343,12 +346,12 @@ class ImpactResult:
     @property
     def de_wet(self) -> float:
         """Wet loss = total loss minus dry loss = ``m/2 (v0^2 - v3^2 - v1^2 + v2^2)`` (SPEC correction)."""
-        return 0.5 * self.mass * (self.v0**2 - self.v3**2 - self.v1**2 + self.v2**2)
+        return 0.5 * self.mass * ((self.v0**2 - self.v1**2) + (self.v2**2 - self.v3**2))
 
     @property
     def de_wet_paper(self) -> float:
         """The paper's printed formula ``m/2 (v0^2 - v3^2 - v2^2 + v1^2)`` (a misprint, kept by name)."""
-        return 0.5 * self.mass * (self.v0**2 - self.v3**2 - self.v2**2 + self.v1**2)
+        return 0.5 * self.mass * ((self.v0**2 - self.v3**2) - (self.v2**2 - self.v1**2))
 
     @property
     def de_dissipated(self) -> float:
@@ -408,12 +411,13 @@ def simulate(
     atol_vec = (1e-3 * rtol if atol is None else atol) * scales
     zero_w = dict.fromkeys(WORK_TERMS, 0.0)
     counters = {"nfev": 0, "nsteps": 0, "switches": 0}
+    regimes: list[tuple[int, float, float, float]] = []
     hist: dict[int, tuple[np.ndarray, np.ndarray]] | None = {} if history else None
 
     def finish(v1, v2, v3, outcome, w1, w3, closure, d1, d3, msg=""):
         return ImpactResult(
             v0, v1, v2, v3, outcome, m, w1, w3, closure, counters["nfev"], counters["nsteps"],
-            counters["switches"], d1, d3, msg, hist,
+            counters["switches"], d1, d3, msg, regimes, hist,
         )  # fmt: skip
 
     if imp["delta"] <= 0.0:
@@ -425,6 +429,7 @@ def simulate(
         p = stage_params(imp, stage, terms)
         y = y0.reshape(N_STATE, 1)
         p["regime"] = choose_regime(y, p)
+        regimes.append((stage, 0.0, float(y[0, 0]), float(p["regime"][0])))
         events = STAGE_EVENTS[stage]
         t = 0.0
         ts, ys = [], []
@@ -468,6 +473,7 @@ def simulate(
                 from_lubrication = np.where(in_ok, INERTIAL, SLIDING)
                 new = np.where(old == INERTIAL, from_inertial, from_lubrication)
             p["regime"] = np.asarray(new, dtype=float).reshape(np.shape(old))
+            regimes.append((stage, t, float(y[0, 0]), float(p["regime"][0])))
         return y[:, 0], "step_limit", t, f"more than {max_switches} regime switches"
 
     def works_of(y):

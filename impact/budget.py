@@ -1,0 +1,49 @@
+"""The energy-budget model of the wet loss, paper Eqs. 6-8 (after Gollwitzer et al. 2012, its ref. [10]).
+
+``dE_wet = dE_vis + dE_acc`` (Eq. 6) with
+
+* ``dE_vis = (3/2) pi mu d^2 |v0| (ln(delta/h_r) + ln(d_rup/h_r))`` (Eq. 7): the lubrication force
+  integrated at constant speed ``|v0|`` from the film surface to the roughness and back out to the
+  rupture distance (Eq. 9). The paper prints ``h_rup`` in Eq. 7 but says "d_rup is considered as 2d";
+  SPEC section 6 fixes ``d_rup = 2 d`` as the default, a parameter.
+* ``dE_acc = (3 rho_f / (2 rho_s)) (delta/d - (3/5)(delta/d)^2 + (2/3)(delta/d)^3) m_p v0^2`` (Eq. 8):
+  the kinetic energy given to the displaced liquid.
+
+Where the film is thinner than the roughness (``delta <= h_r``) the printed ``ln(delta/h_r)`` would be
+a negative loss; it is clipped at zero (the sphere meets the roughness before it drains anything), and
+so is ``ln(d_rup/h_r)``. ``delta = 0`` (no liquid) gives zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .forces import TINY, particle_mass
+
+__all__ = ["viscous_loss", "acceleration_loss", "budget_loss"]
+
+
+def viscous_loss(mu, d, v0, delta, h_r, d_rup=None):
+    """Eq. 7: ``(3/2) pi mu d^2 |v0| (ln(delta/h_r) + ln(d_rup/h_r))`` [J], logs clipped at 0.
+
+    ``d_rup`` defaults to ``2 d`` (the paper's text). Vectorised.
+    """
+    d = np.asarray(d, dtype=float)
+    d_rup = 2.0 * d if d_rup is None else np.asarray(d_rup, dtype=float)
+    h_r = np.maximum(h_r, TINY)
+    wet = np.asarray(delta, dtype=float) > 0
+    logs = np.maximum(np.log(np.maximum(delta, TINY) / h_r), 0.0) + np.maximum(np.log(d_rup / h_r), 0.0)
+    return np.where(wet, 1.5 * np.pi * mu * d**2 * np.abs(v0) * logs, 0.0)
+
+
+def acceleration_loss(rho_f, rho_s, d, v0, delta):
+    """Eq. 8: ``(3 rho_f/(2 rho_s)) (x - (3/5) x^2 + (2/3) x^3) m_p v0^2``, ``x = delta/d`` [J]."""
+    d = np.asarray(d, dtype=float)
+    x = np.asarray(delta, dtype=float) / d
+    m = particle_mass(d / 2.0, rho_s)
+    return 1.5 * rho_f / rho_s * (x - 0.6 * x**2 + (2.0 / 3.0) * x**3) * m * np.asarray(v0, float) ** 2
+
+
+def budget_loss(mu, rho_f, rho_s, d, v0, delta, h_r, d_rup=None):
+    """Eq. 6: ``dE_vis + dE_acc`` [J]."""
+    return viscous_loss(mu, d, v0, delta, h_r, d_rup) + acceleration_loss(rho_f, rho_s, d, v0, delta)

@@ -1,0 +1,435 @@
+"""A scene (particle, liquid, film, wall, v0, stage angles) and modelling only what it needs.
+
+:class:`Scene` is built from :mod:`afmpipe.materials` (the one source of material numbers); the
+paper's case (paper section 4, after its ref. [10]) is the default: a 5.5 mm glass bead (2580 kg/m^3)
+at 1 m/s on M5, ``e_dry = 0.985``, ``h_r = 5 um``, stage angles ``beta, theta`` = 120 deg, 111 deg in
+stage I and 80 deg, 10 deg in stage III, ``V_b = d^3/16``.
+
+A caller asks for a tolerance, not a model: :func:`solve` with ``tol`` (the error of dE_wet, and of
+``m v3^2 / 2``, as a fraction of E0) lets :func:`plan` decide
+
+1. whether the closed-form energy budget (Eqs. 6-8, :mod:`impact.budget`) is within ``tol``: it is
+   compared with a cheap constant-speed evaluation of the full model's work integrals
+   (:func:`first_order`) plus a bound on that evaluation's own error; and, if not,
+2. which force terms to keep: each term's work is bounded from above (:func:`work_bounds`, at the
+   largest speed the sphere can reach over the longest path it can travel), and the smallest terms
+   are dropped while the sum of their bounds stays below ``tol E0 / 2``.
+
+The choice (model, kept and dropped terms, the bounds) is reported with the result; ``tol=None``
+runs the full model.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+from afmpipe.constants import STANDARD_GRAVITY
+from afmpipe.materials import Liquid, Solid, liquid, solid
+
+from . import budget
+from . import forces as fl
+from .forces import WORK_TERMS
+from .model import ImpactResult, simulate
+
+__all__ = ["Scene", "Plan", "Result", "work_bounds", "first_order", "plan", "solve", "GEOMETRIES"]
+
+#: Bridge geometry name -> the factor ``k`` of :func:`impact.forces.bridge`.
+GEOMETRIES = {"sphere-sphere": 1.0, "sphere-plate": 2.0}
+
+_PAPER_D = 5.5e-3  # paper section 4 (after ref. [10])
+_PAPER_H_R = 5e-6
+_PAPER_E_DRY = 0.985
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One impact scene, SI units, angles in radians.
+
+    Parameters
+    ----------
+    liquid
+        A :class:`afmpipe.materials.Liquid` (``Scene.make(liquid="M50")`` looks it up by name).
+    particle
+        The particle's material (:class:`afmpipe.materials.Solid`); its density is ``rho_s`` unless
+        ``rho_s`` is given.
+    d
+        Particle diameter [m].
+    delta
+        Film thickness [m]; 0 is a dry wall.
+    v0
+        Impact speed at first touch of the film [m/s] (the sign is ignored: the sphere falls).
+    e_dry
+        Dry coefficient of restitution of stage II.
+    h_r
+        Roughness [m] regularising lubrication and the bridge at contact.
+    beta1, theta1, beta3, theta3
+        Immersion and contact angles in stage I and stage III.
+    V_b
+        Bridge volume [m^3]; ``None`` is the paper's ``d^3/16``.
+    bridge_geometry
+        ``"sphere-sphere"`` (the paper's Eq. 3) or ``"sphere-plate"``.
+    d_rup
+        The budget model's rupture distance; ``None`` is ``2 d`` (paper's text).
+    rho_s
+        Particle density override [kg/m^3].
+    g
+        Gravity [m/s^2].
+    """
+
+    liquid: Liquid = field(default_factory=lambda: liquid("M5"))
+    particle: Solid = field(default_factory=lambda: solid("glass bead"))
+    d: float = _PAPER_D
+    delta: float = 0.5e-3
+    v0: float = 1.0
+    e_dry: float = _PAPER_E_DRY
+    h_r: float = _PAPER_H_R
+    beta1: float = math.radians(120.0)
+    theta1: float = math.radians(111.0)
+    beta3: float = math.radians(80.0)
+    theta3: float = math.radians(10.0)
+    V_b: float | None = None
+    bridge_geometry: str = "sphere-sphere"
+    d_rup: float | None = None
+    rho_s: float | None = None
+    g: float = STANDARD_GRAVITY
+
+    @classmethod
+    def make(
+        cls,
+        liquid: str | Liquid = "M5",
+        particle: str | Solid = "glass bead",
+        *,
+        rho_f: float | None = None,
+        gamma: float | None = None,
+        mu: float | None = None,
+        **kwargs: Any,
+    ) -> Scene:
+        """A scene from material names, with optional overrides of the liquid's values."""
+        liq = globals()["liquid"](liquid) if isinstance(liquid, str) else liquid
+        over = {
+            k: v
+            for k, v in (("density", rho_f), ("surface_tension", gamma), ("viscosity", mu))
+            if v is not None
+        }
+        if over:
+            liq = liq.with_values(source="scene", **over)
+        part = solid(particle) if isinstance(particle, str) else particle
+        if kwargs.get("bridge_geometry", "sphere-sphere") not in GEOMETRIES:
+            from afmpipe.errors import AfmpipeError
+
+            raise AfmpipeError(
+                f"unknown bridge geometry {kwargs['bridge_geometry']!r}",
+                hint=f"use one of {', '.join(GEOMETRIES)}",
+            )
+        return cls(liquid=liq, particle=part, **kwargs)
+
+    def replace(self, **changes: Any) -> Scene:
+        """A copy with some fields changed."""
+        return replace(self, **changes)
+
+    @property
+    def density(self) -> float:
+        """Particle density rho_s [kg/m^3]."""
+        return float(self.particle.density if self.rho_s is None else self.rho_s)
+
+    @property
+    def r(self) -> float:
+        """Particle radius [m]."""
+        return 0.5 * self.d
+
+    @property
+    def mass(self) -> float:
+        """Particle mass [kg]."""
+        return float(fl.particle_mass(self.r, self.density))
+
+    @property
+    def e0(self) -> float:
+        """Initial kinetic energy ``m v0^2 / 2`` [J]."""
+        return 0.5 * self.mass * self.v0**2
+
+    @property
+    def bridge_volume(self) -> float:
+        """V_b [m^3]."""
+        return float(fl.bridge_volume(self.d) if self.V_b is None else self.V_b)
+
+    @property
+    def stokes(self) -> float:
+        """``St = rho_s d |v0| / (9 mu)``."""
+        return float(fl.stokes_number(self.d, self.density, self.v0, self.liquid.viscosity))
+
+    def params(self) -> dict[str, float]:
+        """The impact parameters of :mod:`impact.model` (:data:`impact.model.IMPACT_KEYS`)."""
+        liq = self.liquid
+        return {
+            "r": self.r,
+            "rho_s": self.density,
+            "g": float(self.g),
+            "rho_f": float(liq.density),
+            "gamma": float(liq.surface_tension),
+            "mu": float(liq.viscosity),
+            "h_r": float(self.h_r),
+            "V_b": self.bridge_volume,
+            "geometry": GEOMETRIES[self.bridge_geometry],
+            "beta1": float(self.beta1),
+            "theta1": float(self.theta1),
+            "beta3": float(self.beta3),
+            "theta3": float(self.theta3),
+            "delta": float(self.delta),
+            "v0": -abs(float(self.v0)),
+            "e_dry": float(self.e_dry),
+        }
+
+    def budget(self) -> float:
+        """The energy-budget loss, Eqs. 6-8 [J] (``d_rup = 2 d`` unless set)."""
+        liq = self.liquid
+        return float(
+            budget.budget_loss(
+                liq.viscosity, liq.density, self.density, self.d, self.v0, self.delta, self.h_r, self.d_rup
+            )
+        )
+
+
+def _bridge_work(p, stage_angle_theta, height):
+    """``|integral_0^height F_c dh|`` in closed form (``1 - x/sqrt(1+x^2)`` integrates to
+    ``x - sqrt(1+x^2)``)."""
+    k = p["geometry"]
+    length = math.sqrt(2.0 * max(p["V_b"], 0.0) / (k * math.pi * p["r"]))
+    if length <= 0.0:
+        return 0.0
+
+    def prim(s):
+        x = s / length
+        return 1.0 / (x + math.sqrt(1.0 + x * x))
+
+    amp = k * 2.0 * math.pi * p["gamma"] * p["r"] * abs(math.cos(stage_angle_theta))
+    h0 = max(p["h_r"], fl.GAP_FLOOR)
+    return amp * length * (prim(h0) - prim(height + h0))
+
+
+def _drag_force(p, u, beta):
+    return abs(float(fl.drag(0.0, u, p["r"], p["rho_f"], p["mu"], beta)))
+
+
+def work_bounds(scene: Scene) -> dict[str, float]:
+    """An upper bound of ``|W|`` of every term over the whole impact [J].
+
+    Every speed is bounded by ``u = sqrt(v0^2 + 2 g delta)`` (stage III only decelerates), stage III's
+    path by ``h_rup(u)``; drag and lubrication are bounded as if each acted over its whole path; the
+    added mass takes the fraction ``m_a/(m + m_a)`` of everything else.
+    """
+    p = scene.params()
+    m = scene.mass
+    u = math.sqrt(scene.v0**2 + 2.0 * p["g"] * p["delta"])
+    h3 = float(fl.rupture_distance(u, p["mu"], p["gamma"], p["theta3"], p["V_b"]))
+    dl, hr = p["delta"], p["h_r"]
+    if dl <= 0:
+        return dict.fromkeys(WORK_TERMS, 0.0)
+    vcap1, vcap3 = float(fl.cap_volume(p["r"], p["beta1"])), float(fl.cap_volume(p["r"], p["beta3"]))
+    phi1 = p["beta1"] + p["theta1"] - math.pi
+    mu, rho_f, r = p["mu"], p["rho_f"], p["r"]
+    # Re_f < 1 (lubrication) needs |v| < c / sqrt(h), c = 2 mu / (rho_f sqrt(r)); so lubrication acts at
+    # speed <= u only below h* = (c/u)^2 and at speed <= c/sqrt(h) above it, and buoyancy and drag act
+    # only above h*
+    c = 2.0 * mu / (rho_f * math.sqrt(r)) if rho_f > 0 else math.inf
+    h_star = (c / u) ** 2 if u > 0 else math.inf
+
+    def lub(path):
+        hs = min(h_star, path)
+        w = u * math.log((hs + hr) / max(hr, fl.GAP_FLOOR))
+        if path > hs and math.isfinite(c):  # integral of c h^-1/2 / (h + h_r), closed form
+            a = max(hr, fl.GAP_FLOOR)
+            w += 2.0 * c / math.sqrt(a) * (math.atan(math.sqrt(path / a)) - math.atan(math.sqrt(hs / a)))
+        return 6 * math.pi * mu * r**2 * w
+
+    def above(path):
+        return max(path - h_star, 0.0)
+
+    b = {
+        "gravity": m * p["g"] * (dl + h3),
+        "buoyancy": rho_f * p["g"] * (vcap1 * above(dl) + vcap3 * above(h3)),
+        "surface_tension": 2 * math.pi * p["gamma"] * r * abs(math.sin(p["beta1"]) * math.sin(phi1)) * dl,
+        "bridge": _bridge_work(p, p["theta3"], h3),
+        "drag": _drag_force(p, u, p["beta1"]) * above(dl) + _drag_force(p, u, p["beta3"]) * above(h3),
+        "lubrication": lub(dl) + lub(h3),
+    }
+    ratio = max(float(fl.added_mass(p["r"], p["rho_f"], be)) for be in (p["beta1"], p["beta3"]))
+    b["added_mass"] = ratio / (m + ratio) * sum(b.values())
+    return b
+
+
+def first_order(scene: Scene) -> dict[str, float]:
+    """The full model's work integrals evaluated at constant speed per stage, closed form.
+
+    Stage I at ``|v0|`` over ``delta``, stage III at ``e_dry |v1|`` over ``h_rup``; Re_f < 1 below
+    ``h* = (2 mu / (rho_f u))^2 / r`` (lubrication), buoyancy and drag above. Returns the estimated
+    ``v1, v3, de_wet`` and ``remainder``, a bound on the estimate's own error (twice the speed-dependent
+    work times the relative speed change, per stage, plus the added mass), and ``stalls`` (1.0 when the
+    estimate says the sphere does not come out).
+    """
+    p = scene.params()
+    m, g = scene.mass, p["g"]
+    mu, rho_f, r, hr = p["mu"], p["rho_f"], p["r"], max(p["h_r"], fl.GAP_FLOOR)
+
+    def stage(u, beta, path, capillary):
+        h_star = (2.0 * mu / (rho_f * u)) ** 2 / r if rho_f * u > 0 else math.inf
+        hl = min(path, h_star)
+        w_lub = -6 * math.pi * mu * r**2 * u * math.log((hl + hr) / hr)
+        w_drag = -_drag_force(p, u, beta) * (path - hl)
+        w_buoy = -rho_f * float(fl.cap_volume(r, beta)) * g * (path - hl)
+        ma = float(fl.added_mass(r, rho_f, beta))
+        return w_lub, w_drag, w_buoy, capillary, ma
+
+    u0 = abs(scene.v0)
+    phi1 = p["beta1"] + p["theta1"] - math.pi
+    ws = -2 * math.pi * p["gamma"] * r * math.sin(p["beta1"]) * math.sin(phi1) * p["delta"]
+    l1, d1, b1, c1, ma1 = stage(u0, p["beta1"], p["delta"], ws)
+    sum1 = l1 + d1 + b1 + c1 + m * g * p["delta"]
+    v1sq = u0**2 + 2 * sum1 / (m + ma1)
+    out = {"stalls": 0.0}
+    if v1sq <= 0:
+        return {"v1": 0.0, "v3": 0.0, "de_wet": scene.e0, "remainder": math.inf, "stalls": 1.0}
+    v1 = math.sqrt(v1sq)
+    u2 = p["e_dry"] * v1
+    h3 = float(fl.rupture_distance(u2, mu, p["gamma"], p["theta3"], p["V_b"])) if u2 > 0 else 0.0
+    wc = -_bridge_work(p, p["theta3"], h3)
+    l3, d3, b3, c3, ma3 = stage(u2, p["beta3"], h3, wc)
+    sum3 = l3 + d3 - b3 + c3 - m * g * h3  # buoyancy helps on the way up
+    v3sq = u2**2 + 2 * sum3 / (m + ma3)
+    if v3sq <= 0:
+        out["stalls"] = 1.0
+    v3 = math.sqrt(max(v3sq, 0.0))
+    rel1 = abs(1 - v1 / u0)
+    rel3 = abs(1 - v3 / u2) if u2 > 0 else 0.0
+    remainder = 2 * (abs(l1) + abs(d1)) * rel1 + 2 * (abs(l3) + abs(d3)) * rel3
+    remainder += 0.5 * ma1 * abs(u0**2 - v1sq) + 0.5 * ma3 * abs(u2**2 - v3sq)
+    de_wet = 0.5 * m * (u0**2 - v3**2 - v1**2 + u2**2)
+    out.update(v1=-v1, v3=v3, de_wet=de_wet, remainder=remainder)
+    return out
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Which model a scene needs for a tolerance.
+
+    ``model`` is ``"budget"`` (Eqs. 6-8), ``"ode"`` (stages I-III with ``terms``) or ``"full"``.
+    """
+
+    model: str
+    terms: tuple[str, ...]
+    dropped: tuple[str, ...]
+    tol: float | None
+    bounds: dict[str, float]
+    budget_error_estimate: float
+    reason: str
+
+
+def plan(scene: Scene, tol: float | None) -> Plan:
+    """Decide the model and the force terms a scene needs for ``tol`` (fraction of E0)."""
+    if tol is None or tol <= 0:
+        return Plan("full", WORK_TERMS, (), tol, {}, math.nan, "no tolerance asked: the full model")
+    e0 = scene.e0
+    bounds = work_bounds(scene)
+    fo = first_order(scene)
+    de_b = scene.budget()
+    est = abs(de_b - fo["de_wet"]) + fo["remainder"]
+    if scene.delta > 0 and not fo["stalls"] and est <= tol * e0:
+        return Plan(
+            "budget", (), WORK_TERMS, tol, bounds, est / e0,
+            f"energy budget within tolerance (estimated error {est / e0:.2g} E0 <= {tol:g} E0)",
+        )  # fmt: skip
+    dropped: list[str] = []
+    total = 0.0
+    for name in sorted(bounds, key=bounds.get):
+        if total + bounds[name] <= 0.5 * tol * e0:
+            total += bounds[name]
+            dropped.append(name)
+    kept = tuple(k for k in WORK_TERMS if k not in dropped)
+    reason = f"budget error estimate {est / e0:.2g} E0 > {tol:g} E0; " + (
+        f"dropped {', '.join(dropped)} (bounded work {total / e0:.2g} E0)" if dropped else "all terms kept"
+    )
+    return Plan("ode", kept, tuple(dropped), tol, bounds, est / e0, reason)
+
+
+@dataclass
+class Result:
+    """What :func:`solve` returns (SI; velocities signed, up positive)."""
+
+    v0: float
+    v1: float
+    v2: float
+    v3: float
+    de_wet: float
+    de_wet_paper: float
+    de_dissipated: float
+    de_budget: float
+    e_wet: float
+    stokes: float
+    outcome: str
+    terms: tuple[str, ...]
+    nfev: int
+    e0: float
+    works: dict[str, float]
+    closure: float
+    model: str
+    dropped: tuple[str, ...]
+    reason: str
+    method: str
+    rtol: float
+    seconds: float
+    detail: ImpactResult | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (the ``impact simulate --json`` keys first)."""
+        d = asdict(self)
+        d.pop("detail")
+        d["terms"] = list(self.terms)
+        d["dropped"] = list(self.dropped)
+        d["closure_rel"] = self.closure / self.e0 if self.e0 > 0 else 0.0
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+def _default_rtol(tol: float | None) -> float:
+    return 1e-8 if tol is None else float(min(1e-6, max(1e-12, 1e-3 * tol)))
+
+
+def solve(
+    scene: Scene,
+    tol: float | None = None,
+    *,
+    method: str = "RK45",
+    rtol: float | None = None,
+    max_steps: int = 200_000,
+    history: bool = False,
+) -> Result:
+    """Simulate ``scene`` with the model :func:`plan` picks for ``tol`` (``None``: the full model).
+
+    ``rtol`` of the integrator defaults to ``1e-3 tol`` (clipped to [1e-12, 1e-6]; 1e-8 without
+    ``tol``).
+    """
+    t_start = time.perf_counter()
+    pl = plan(scene, tol)
+    rtol = _default_rtol(tol) if rtol is None else rtol
+    de_budget = scene.budget()
+    m, e0 = scene.mass, scene.e0
+    v0 = -abs(scene.v0)
+    if pl.model == "budget":
+        v2 = scene.e_dry * abs(v0)
+        v3 = math.sqrt(max(v2**2 - 2 * de_budget / m, 0.0))
+        de_wet = 0.5 * m * (v2**2 - v3**2)
+        return Result(
+            v0, v0, v2, v3, de_wet, 0.5 * m * (v0**2 - v3**2 - v2**2 + v0**2), de_budget, de_budget,
+            v3 / max(abs(v0), fl.TINY), scene.stokes, "rebound" if v3 > 0 else "captured", (), 0, e0,
+            dict.fromkeys(WORK_TERMS, math.nan), 0.0, "budget", pl.dropped, pl.reason, "closed form", 0.0,
+            time.perf_counter() - t_start,
+        )  # fmt: skip
+    res = simulate(
+        scene.params(), method=method, rtol=rtol, max_steps=max_steps, terms=pl.terms, history=history
+    )
+    return Result(
+        res.v0, res.v1, res.v2, res.v3, res.de_wet, res.de_wet_paper, res.de_dissipated, de_budget, res.e_wet,
+        scene.stokes, res.outcome, pl.terms, res.nfev, e0, res.works, res.closure, pl.model, pl.dropped,
+        pl.reason, method, rtol, time.perf_counter() - t_start, res,
+    )  # fmt: skip
