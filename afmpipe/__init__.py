@@ -15,6 +15,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 
 from .errors import AfmpipeError  # noqa: E402
 from .humidity import fit_rh_law  # noqa: E402
+from .ingest import ingest_session, read_session  # noqa: E402
 from .manifest import read_manifest  # noqa: E402
 from .store import open_store, read_group, write_group, write_groups  # noqa: E402
 
@@ -27,4 +28,6 @@ __all__ = [
     "write_group",
     "write_groups",
     "fit_rh_law",
+    "read_session",
+    "ingest_session",
 ]
