@@ -50,6 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_ingest_parser(sub)
 
+    from .fit_cli import add_fit_parser, add_report_parser
+
+    add_fit_parser(sub)
+    add_report_parser(sub)
+
     return parser
 
 

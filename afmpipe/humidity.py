@@ -50,6 +50,9 @@ __all__ = [
     "ModelFit",
     "RHLawResult",
     "fit_rh_law",
+    "fit_kwargs_from_parameters",
+    "fit_kwargs_from_session",
+    "fit_store",
 ]
 
 GEOMETRIES = ("equal-sphere", "sphere-plate")
@@ -1266,3 +1269,122 @@ def _fit_one(spec, rh, y, s, grid, fixed, loss, f_scale, ys, levels) -> ModelFit
         elif spec.name == "piecewise" and not values["slope_high"] > values["slope_low"]:
             fit.eligible, fit.reason = False, "no faster growth above the breakpoint"
     return fit
+
+
+def fit_kwargs_from_parameters(parameters: Mapping[str, Any] | str | None) -> dict[str, Any]:
+    """Keyword arguments of :func:`fit_rh_law` from session parameters.
+
+    Parameters
+    ----------
+    parameters
+        :meth:`afmpipe.manifest.Session.parameters` (or its JSON, as stored in the ``parameters``
+        provenance attribute of ``/quasi_static/curves``). Missing keys are left out.
+
+    Returns
+    -------
+    dict
+        ``temperature``, ``roughness``, ``diameter``, ``liquid`` where known.
+    """
+    if parameters is None:
+        return {}
+    if isinstance(parameters, str):
+        try:
+            parameters = json.loads(parameters)
+        except json.JSONDecodeError:
+            return {}
+    if not isinstance(parameters, Mapping):
+        return {}
+    out: dict[str, Any] = {}
+    for key, arg in (
+        ("temperature_K", "temperature"),
+        ("roughness_rms_m", "roughness"),
+        ("probe_diameter_m", "diameter"),
+    ):
+        v = parameters.get(key)
+        if isinstance(v, (int, float)) and np.isfinite(v) and v > 0:
+            out[arg] = float(v)
+    name = parameters.get("liquid")
+    if isinstance(name, str):
+        try:
+            liq = materials.liquid(name)
+        except Exception:  # noqa: BLE001 -- an unknown liquid name: keep the default
+            liq = None
+        if liq is not None:
+            st = parameters.get("surface_tension_N_per_m")
+            if isinstance(st, (int, float)) and st > 0 and st != liq.surface_tension:
+                liq = liq.with_values(source="store parameters", surface_tension=float(st))
+            out["liquid"] = liq
+    return out
+
+
+def fit_kwargs_from_session(session) -> dict[str, Any]:
+    """Keyword arguments of :func:`fit_rh_law` from a :class:`~afmpipe.manifest.Session`."""
+    return {
+        "temperature": session.temperature,
+        "roughness": session.sample.roughness_rms,
+        "diameter": session.probe.diameter,
+        "liquid": session.liquid,
+        "contact_angle": session.probe.material.water_contact_angle or 0.0,
+    }
+
+
+CURVES_GROUP = "/quasi_static/curves"
+RH_LAW_GROUP = "/quasi_static/rh_law"
+
+
+def fit_store(
+    store,
+    *,
+    session=None,
+    write: bool = True,
+    **kwargs: Any,
+) -> RHLawResult:
+    """Fit the humidity law to a store's ``/quasi_static/curves`` and write ``/quasi_static/rh_law``.
+
+    Session values (temperature, roughness, diameter, liquid) come from, in order of precedence:
+    the explicit keyword arguments (None means "not given"), ``session`` (a folder, a manifest
+    path or a :class:`~afmpipe.manifest.Session`), the JSON ``parameters`` provenance attribute
+    of ``/quasi_static/curves`` (written by the pipeline from :meth:`Session.parameters`).
+
+    Parameters
+    ----------
+    store
+        The store file.
+    session
+        Optional session for the parameters.
+    write
+        Write the result to the store (with provenance).
+    **kwargs
+        Passed to :func:`fit_rh_law`.
+    """
+    from .store import read_group, write_group
+
+    curves = read_group(store, CURVES_GROUP)
+    params: dict[str, Any] = fit_kwargs_from_parameters(curves.attrs.get("parameters"))
+    source = "store parameters" if params else "none"
+    if session is not None:
+        if not hasattr(session, "sample"):
+            from .manifest import read_manifest
+
+            session = read_manifest(session)
+        params.update(fit_kwargs_from_session(session))
+        source = "session manifest"
+    given = {k: v for k, v in kwargs.items() if v is not None}
+    params.update(given)
+    result = fit_rh_law(curves, **params)
+    if write:
+        settings = {
+            k: (v.name if isinstance(v, materials.Liquid) else v)
+            for k, v in params.items()
+            if isinstance(v, (int, float, str, bool, materials.Liquid))
+        }
+        settings["session_values_from"] = source
+        inputs = {}
+        raw_inputs = curves.attrs.get("inputs_sha256")
+        if isinstance(raw_inputs, str):
+            try:
+                inputs = json.loads(raw_inputs)
+            except json.JSONDecodeError:
+                inputs = {}
+        write_group(store, RH_LAW_GROUP, result.to_dataset(), parameters=settings, inputs=inputs)
+    return result

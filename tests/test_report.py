@@ -1,0 +1,174 @@
+"""The report: self-contained HTML, escaped text, embedded figures, JSON summary; the fit/report CLIs."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+
+import numpy as np
+import pytest
+import xarray as xr
+from test_humidity import RQ, T20, D, generate
+
+from afmpipe import fit_rh_law
+from afmpipe.cli import main as afmpipe_main
+from afmpipe.curves import QUALITY_FLAGS
+from afmpipe.report import REPORT_NAME, SUMMARY_NAME, write_report
+from afmpipe.store import read_group, write_groups
+
+EVIL = "curves/<script>alert('x')</script>.txt"
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _groups(seed=1, with_raw=True):
+    ds = generate(seed)
+    n = ds.sizes["curve"]
+    t0 = np.datetime64("2026-03-01T08:00:00", "ns")
+    t = t0 + (np.arange(n) * 60 + ds["plateau"].values * 1200).astype("timedelta64[s]")
+    ds["time"] = ("curve", t)
+    files = np.array([f"curves/curve_{i:04d}.txt" for i in range(n)], dtype=object)
+    files[3] = "curves/<img src=x onerror=alert(1)>.txt"
+    ds["file"] = ("curve", files)
+    q = ds["quality"].values.copy()
+    q[3] |= QUALITY_FLAGS["not_detached"]
+    q[50] |= QUALITY_FLAGS["multiple_events"]
+    ds["quality"] = ("curve", q)
+    groups = {"/quasi_static/curves": ds}
+    if with_raw:
+        m = 300
+        z = np.linspace(0, 300e-9, m)
+        rng = np.random.default_rng(0)
+        zd = 100e-9 + 50e-9 * rng.random(n)
+        f = ds["f_crit"].values
+        force = np.where(z[None] <= zd[:, None], 20e-9 - (20e-9 + f[:, None]) * z[None] / zd[:, None], 0.0)
+        force = force + 2e-9 * rng.standard_normal((n, m))
+        groups["/quasi_static/force_curves"] = xr.Dataset(
+            {
+                "piezo_height": (("curve", "sample"), np.tile(z, (n, 1))),
+                "force": (("curve", "sample"), force),
+                "segment": (("curve", "sample"), np.full((n, m), 2, np.int8)),
+            }
+        )
+        tl = t0 + np.arange(0, int((t[-1] - t0) / np.timedelta64(1, "s")) + 600, 30).astype("timedelta64[s]")
+        rl = np.interp(tl.astype(float), t.astype(float), ds["rh"].values)
+        groups["/quasi_static/rh_log"] = xr.Dataset(
+            {
+                "rh": ("time", rl),
+                "temperature": ("time", np.full(tl.size, T20)),
+                "valid": ("time", np.ones(tl.size, np.int8)),
+            },
+            coords={"time": tl},
+        )
+        groups["/quasi_static/rejected"] = xr.Dataset(
+            {
+                "file": ("rejected", np.array([EVIL, "rh/a&b.csv"], dtype=object)),
+                "reason": ("rejected", np.array(["bad header <b>", "NUL bytes"], dtype=object)),
+            }
+        )
+    return groups
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rep") / "store.nc"
+    groups = _groups()
+    law = fit_rh_law(groups["/quasi_static/curves"], roughness=RQ, diameter=D, n_boot=100)
+    groups["/quasi_static/rh_law"] = law.to_dataset()
+    params = {"roughness_rms_m": RQ, "probe_diameter_m": D, "temperature_K": T20, "liquid": "water"}
+    write_groups(path, groups, parameters=params)
+    return path
+
+
+def test_report_is_self_contained_escaped_and_summarised(store, tmp_path):
+    html_path = write_report(store, tmp_path / "out")
+    assert html_path.name == REPORT_NAME and html_path.is_file()
+    text = html_path.read_text(encoding="utf-8")
+    # escaped markup: the file names and reasons appear as text, never as tags
+    assert "<script" not in text.lower()
+    assert "&lt;script&gt;alert(&#x27;x&#x27;)&lt;/script&gt;" in text
+    assert "<img src=x" not in text and "&lt;img src=x onerror=alert(1)&gt;" in text
+    assert "bad header &lt;b&gt;" in text and "rh/a&amp;b.csv" in text
+    # three embedded PNGs, each a real PNG, no external references
+    imgs = re.findall(r"src='data:image/png;base64,([A-Za-z0-9+/=]+)'", text)
+    assert len(imgs) == 3
+    assert all(base64.b64decode(b)[:8] == PNG_MAGIC for b in imgs)
+    assert not re.search(r"(src|href)=['\"](?!data:)", text)
+    for name in ("fcrit_vs_rh.png", "rh_log.png", "example_curves.png"):
+        assert (tmp_path / "out" / name).read_bytes()[:8] == PNG_MAGIC
+    # the headline numbers are in the page
+    assert "Kelvin prediction" in text and "π γ d" in text and "%RH" in text
+    summary = json.loads((tmp_path / "out" / SUMMARY_NAME).read_text(encoding="utf-8"))
+    assert {
+        "title",
+        "headline",
+        "rh_law",
+        "curves",
+        "rejected",
+        "figures",
+        "html",
+        "software_version",
+    } <= set(summary)
+    head = summary["headline"]
+    assert head["model"] == "physical" and round(head["rh_c_kelvin"], 1) == 69.6
+    assert head["rh_c_ci_low"] <= head["rh_c_fit"] <= head["rh_c_ci_high"]
+    assert round(head["f_sat_pi_gamma_d"] * 1e6, 2) == 3.56
+    assert summary["rejected"][0] == {"file": EVIL, "reason": "bad header <b>"}
+    assert summary["curves"]["n_flagged"] == 2
+    assert summary["curves"]["flags"] == {"not_detached": 1, "multiple_events": 1}
+    assert set(summary["figures"]) == {"fcrit_vs_rh", "rh_log", "example_curves"}
+    assert set(summary["rh_law"]["models_tried"]) == {"physical", "piecewise", "null"}
+
+
+def test_report_skips_what_is_absent(tmp_path):
+    groups = _groups(seed=2, with_raw=False)
+    out = write_report(groups, tmp_path / "a")
+    text = out.read_text(encoding="utf-8")
+    assert "example curves left out" in text and "No humidity law" in text
+    assert len(re.findall(r"data:image/png;base64,", text)) == 2  # F_crit(RH) and curve times
+    s = json.loads((tmp_path / "a" / SUMMARY_NAME).read_text())
+    assert s["headline"] is None and set(s["figures"]) == {"fcrit_vs_rh", "rh_log"}
+    # an RHLawResult can be handed in directly
+    law = fit_rh_law(groups["/quasi_static/curves"], roughness=RQ, diameter=D, n_boot=20)
+    out = write_report({**groups, "rh_law": law}, tmp_path / "b")
+    assert "Critical RH (fit)" in out.read_text(encoding="utf-8")
+
+
+def test_cli_fit_and_report(store, tmp_path, capsys):
+    path = tmp_path / "s.nc"
+    path.write_bytes(store.read_bytes())
+    assert afmpipe_main(["fit", "--store", str(path), "--loss", "soft_l1", "--n-boot", "50"]) == 0
+    out = capsys.readouterr().out
+    assert "critical RH" in out and "Kelvin 69.6 %" in out  # roughness from the store's parameters
+    law = read_group(path, "/quasi_static/rh_law")
+    assert law.attrs["loss"] == "soft_l1"
+    assert json.loads(law.attrs["parameters"])["session_values_from"] == "store parameters"
+    # explicit options win; bare numbers are SI
+    assert (
+        afmpipe_main(
+            ["fit", "--store", str(path), "--roughness", "3.5 nm", "--temperature", "293.15", "--n-boot", "0"]
+        )
+        == 0
+    )
+    assert "Kelvin 73.4 %" in capsys.readouterr().out
+    assert afmpipe_main(["report", "--store", str(path), "--out", str(tmp_path / "r")]) == 0
+    printed = capsys.readouterr().out.strip()
+    assert printed == str(tmp_path / "r" / REPORT_NAME)
+    assert afmpipe_main(["fit", "--store", str(path), "--roughness", "2 seconds"]) == 2
+    assert "--roughness" in capsys.readouterr().err
+
+
+def test_cli_fit_takes_session_values_from_a_manifest(store, tmp_path, capsys):
+    path = tmp_path / "s.nc"
+    path.write_bytes(store.read_bytes())
+    sess = tmp_path / "sess"
+    sess.mkdir()
+    (sess / "session.toml").write_text(
+        '[session]\ntemperature = "20 degC"\n[probe]\ndiameter = "15.52 um"\n'
+        '[sample]\nroughness_rms = "2.5 nm"\n[[curves]]\nglob = "curves/*.txt"\n',
+        encoding="utf-8",
+    )
+    assert afmpipe_main(["fit", "--store", str(path), "--session", str(sess), "--n-boot", "0"]) == 0
+    assert "Kelvin 64.9 %" in capsys.readouterr().out  # 2.5 nm at 20 degC
+    law = read_group(path, "/quasi_static/rh_law")
+    assert float(law["roughness"]) == pytest.approx(2.5e-9)
