@@ -130,7 +130,9 @@ def guard(func: F) -> F:
             raise FormatError(f"the file is too large or too deeply nested to parse ({type(exc).__name__})",
                               path=path) from exc
         except Exception as exc:  # noqa: BLE001 - this is the safety net
-            raise FormatError(f"cannot parse the file ({type(exc).__name__}: {exc})", path=path,
-                              hint="check that the file is complete and in the stated format") from exc
+            err = FormatError(f"cannot parse the file ({type(exc).__name__}: {exc})", path=path,
+                              hint="check that the file is complete and in the stated format")
+            err.unexpected = True  # a reader let a non-afmpipe error through (the fuzz test looks)
+            raise err from exc
 
     return wrapper  # type: ignore[return-value]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 import zipfile
+import zlib
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from zoneinfo import ZoneInfo
@@ -476,7 +477,11 @@ def sniff_chiaro(head: bytes, suffix: str) -> bool:
 
 
 def _chiaro_date(date: str, time: str, group, path, line: int) -> tuple[datetime | None, str | None]:
-    a, b, year = (int(x) for x in date.split("/"))
+    m = re.fullmatch(r"(\d{1,2})/(\d{1,2})/(\d{4})", date.strip())
+    if m is None or not re.fullmatch(r"\d{1,2}:\d{2}:\d{2}", time.strip()):
+        raise MetadataError(f"date {date!r} {time!r} is not dd/dd/yyyy hh:mm:ss", path=path, line=line,
+                            key="Date")
+    a, b, year = (int(x) for x in m.groups())
     order = str(_option(group, "date_order", "")).upper()
     if order not in ("", "DMY", "MDY"):
         raise MetadataError(f"date_order {order!r} must be 'DMY' or 'MDY'", key="curves.date_order")
@@ -596,7 +601,8 @@ def parse_zip(path, data: bytes | None = None, group=None, *, session=None) -> l
                 raise FormatError(f"member {info.filename} is too large ({info.file_size} bytes)", path=path)
             try:
                 blob = zf.read(info)
-            except (zipfile.BadZipFile, RuntimeError, OSError, EOFError, NotImplementedError) as exc:
+            except (zipfile.BadZipFile, RuntimeError, OSError, EOFError, NotImplementedError, ValueError,
+                    zlib.error) as exc:
                 raise FormatError(f"member {info.filename} cannot be extracted ({exc})", path=path) from None
             where = f"{path}!{info.filename}"
             suffix = Path(info.filename).suffix.lower()
