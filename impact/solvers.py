@@ -250,6 +250,10 @@ BACKENDS: dict[str, Backend] = {
 }
 
 
+#: Backends living in other modules, imported (and so registered) on first use by name.
+_PLUGINS: dict[str, str] = {"batch": "impact.fast"}
+
+
 def register_backend(name: str, backend: Backend) -> None:
     """Add (or replace) a backend under ``name``; it must honour the module's contract."""
     BACKENDS[name] = backend
@@ -259,6 +263,10 @@ def get_backend(method: str | Backend) -> Backend:
     """The backend called ``method`` (or ``method`` itself when it is already a backend)."""
     if not isinstance(method, str):
         return method
+    if method not in BACKENDS and method in _PLUGINS:
+        import importlib
+
+        importlib.import_module(_PLUGINS[method])  # registers itself
     try:
         return BACKENDS[method]
     except KeyError:

@@ -1,0 +1,130 @@
+"""The fast batch integrator against the reference path (issue 7).
+
+References are independent solves: scipy's DOP853 at rtol 1e-11 through :func:`impact.model.simulate`,
+one impact at a time; the outcome must be identical and v3, dE_wet within the asked tolerance. The
+batch integrator uses RK45's tableau and controller, so against ``simulate(method="RK45")`` at the same
+rtol it must agree to round-off (same steps, same events), a much stronger check.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from impact import solvers
+from impact.fast import OUTCOMES, BatchBackend, simulate_batch
+from impact.model import IMPACT_KEYS, STAGE_EVENTS, initial_state, rhs, simulate, stage_params
+from impact.scene import Scene
+
+
+def _stack(scenes):
+    ps = [s.params() for s in scenes]
+    return {k: np.array([p[k] for p in ps]) for k in IMPACT_KEYS}
+
+
+def _random_scenes(n, seed):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        out.append(
+            Scene.make(
+                str(rng.choice(["M5", "M50"])),
+                v0=float(10 ** rng.uniform(-1.3, 0.8)),
+                delta=float(10 ** rng.uniform(-5.5, -2.7)),
+                e_dry=float(rng.uniform(0.3, 1.0)),
+                h_r=float(10 ** rng.uniform(-7.5, -5)),
+            )
+        )
+    return out
+
+
+HARD = {
+    "viscous 1 Pa s": Scene.make("M5", mu=1.0),
+    "slow, captured": Scene.make("M50", v0=0.02),
+    "thinner than h_r": Scene.make("M5", delta=1e-6),
+    "dry": Scene.make("M5", delta=0.0),
+    "h_r 1 nm": Scene.make("M5", h_r=1e-9),
+    "v0 10 m/s": Scene.make("M5", v0=10.0),
+    "e_dry 0": Scene.make("M5", e_dry=0.0),
+    "e_dry 1": Scene.make("M50", e_dry=1.0),
+}
+
+
+def test_registered_and_usable_through_simulate():
+    assert isinstance(solvers.get_backend("batch"), BatchBackend)
+    s = Scene.make("M50")
+    a = simulate(s.params(), method="batch", rtol=1e-8)
+    b = simulate(s.params(), method="RK45", rtol=1e-8)
+    assert a.outcome == b.outcome == "rebound"
+    assert a.v3 == pytest.approx(b.v3, rel=1e-10)
+    assert a.nsteps == b.nsteps
+
+
+@pytest.mark.parametrize("rtol", [1e-5, 1e-8])
+def test_same_steps_as_rk45_on_random_scenes(rtol):
+    imp = _stack(_random_scenes(24, seed=7))
+    fast = simulate_batch(imp, rtol=rtol)
+    ref = simulate_batch(imp, rtol=rtol, method="RK45")  # the per-impact loop through simulate
+    assert list(fast.outcome) == list(ref.outcome)
+    np.testing.assert_array_equal(fast.nsteps, ref.nsteps)
+    np.testing.assert_array_equal(fast.switches, ref.switches)
+    for name in ("v1", "v2", "v3"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fast.de_wet, ref.de_wet, rtol=0, atol=1e-9 * fast.e0.max())
+
+
+def test_agrees_with_a_tight_other_method_within_tolerance():
+    scenes = _random_scenes(20, seed=11)
+    imp = _stack(scenes)
+    tol = 1e-6  # asked: error of v3 / |v0| and dE_wet / E0
+    fast = simulate_batch(imp, rtol=1e-3 * tol)
+    ref = simulate_batch(imp, rtol=1e-11, method="DOP853")
+    assert list(fast.outcome) == list(ref.outcome)
+    assert set(fast.outcome) <= set(OUTCOMES)
+    assert np.max(np.abs(fast.v3 - ref.v3) / np.abs(fast.v0)) < tol
+    assert np.max(np.abs(fast.de_wet - ref.de_wet) / fast.e0) < tol
+    assert np.max(fast.closure / fast.e0) < 1e-6
+
+
+def test_hard_cases_outcomes_and_values():
+    scenes = list(HARD.values())
+    imp = _stack(scenes)
+    fast = simulate_batch(imp, rtol=1e-9)
+    ref = simulate_batch(imp, rtol=1e-11, method="DOP853")
+    assert list(fast.outcome) == list(ref.outcome), dict(zip(HARD, fast.outcome, strict=True))
+    assert np.all(np.isfinite(fast.v3))
+    assert np.max(np.abs(fast.v3 - ref.v3) / np.abs(fast.v0)) < 1e-6
+    dry = list(HARD).index("dry")
+    assert fast.e_wet[dry] == pytest.approx(HARD["dry"].e_dry)
+    assert fast.outcome[list(HARD).index("e_dry 0")] == "captured"
+
+
+def test_batch_mixes_dry_stalled_and_rebound():
+    # scalars broadcast against arrays; a strong meniscus force stalls a slow sphere on a thick film
+    base = Scene.make("M5").params()
+    imp = dict(base, v0=np.array([-1.0, -1.0, -0.01]), delta=np.array([0.0, 5e-4, 2e-3]))
+    imp["gamma"] = np.array([base["gamma"], base["gamma"], 5.0])
+    fast = simulate_batch(imp, rtol=1e-8)
+    one = [simulate({k: np.asarray(imp[k]).reshape(-1)[min(j, np.size(imp[k]) - 1)] for k in IMPACT_KEYS},
+                    method="RK45", rtol=1e-8) for j in range(3)]  # fmt: skip
+    assert list(fast.outcome) == [r.outcome for r in one]
+    assert fast.outcome[0] == "rebound" and fast.outcome[2] == "stalled"
+
+
+def test_backend_contract_step_limit_t_bound_and_history():
+    s = Scene.make("M5")
+    p = stage_params(s.params(), 1)
+    y0 = np.repeat(initial_state(s.delta, -1.0).reshape(-1, 1), 3, axis=1)
+    be = BatchBackend()
+    sol = be.solve(rhs, 0.0, y0, p, STAGE_EVENTS[1], t_bound=1e-4, rtol=1e-9, atol=1e-15,
+                   max_steps=np.array([1, 10_000, 10_000]), history=True)  # fmt: skip
+    assert sol.status[0] == solvers.STEP_LIMIT
+    assert sol.status[1] == solvers.T_BOUND and sol.t[1] == pytest.approx(1e-4)
+    t_hist, y_hist = sol.history[1]
+    assert t_hist[0] == 0.0 and t_hist[-1] == pytest.approx(1e-4) and y_hist.shape[0] == y0.shape[0]
+    assert np.all(np.diff(t_hist) > 0)
+    sol = be.solve(
+        rhs, 0.0, y0[:, :1], p, STAGE_EVENTS[1], t_bound=1.0, rtol=1e-8, atol=1e-14, max_steps=10_000
+    )
+    assert sol.status[0] == 0  # the wall
+    assert abs(sol.y[0, 0]) < 1e-12
