@@ -843,6 +843,25 @@ def _combined_sigma(f, err, groups):
     return err, tau
 
 
+def _local_scatter(rh, f, err, k: int = 15):
+    """Per-curve extra scatter without plateaus: successive differences in RH order.
+
+    ``s_i = 1.4826 median(|f_(j+1) - f_j|) / sqrt(2)`` over the ``k`` neighbours around curve i
+    (differences cancel the smooth trend), then ``tau_i^2 = max(0, s_i^2 - err_i^2)``.
+    """
+    order = np.argsort(rh, kind="stable")
+    d = np.abs(np.diff(f[order])) / np.sqrt(2.0)
+    n = f.size
+    s_sorted = np.empty(n)
+    half = max(1, k // 2)
+    for i in range(n):
+        lo, hi = max(0, i - half), min(d.size, i + half)
+        s_sorted[i] = 1.4826 * np.median(d[lo:hi]) if hi > lo else 0.0
+    s = np.empty(n)
+    s[order] = s_sorted
+    return np.sqrt(np.maximum(0.0, s**2 - err**2))
+
+
 def fit_rh_law(
     data: xr.Dataset | Mapping[str, Any] | None = None,
     *,
@@ -918,7 +937,8 @@ def fit_rh_law(
     pull-off forces, which dominates real data. Each curve is weighted by
     ``sigma_i = sqrt(err_i^2 + tau_p^2)`` where ``tau_p^2 = max(0, s_p^2 - median(err^2))`` and
     ``s_p = 1.4826 MAD`` of the forces on the curve's plateau (robust to outliers); plateaus of
-    fewer than 3 curves and transition curves take the tau of the nearest plateau in RH. Zero,
+    fewer than 3 curves and transition curves take the tau of the nearest plateau in RH; without
+    any plateau, tau comes from the MAD of successive differences of RH-sorted neighbours. Zero,
     negative or NaN errors are replaced by the median valid error (and floored at 1e-9 of the
     largest force). Parameter covariances are rescaled by the residual scatter (lmfit's
     ``scale_covar``), or for a robust loss by Huber's sandwich
@@ -932,8 +952,9 @@ def fit_rh_law(
 
     *Model choice.* Two-regime models need at least 5 RH levels and 2 on each side of the fitted
     breakpoint, a breakpoint inside the data, ``f_sat > 0`` (physical) or ``slope_high > slope_low``
-    (piecewise); among the supported models the lowest BIC wins, and a two-regime model must beat
-    the null by 2 in BIC.
+    (piecewise); among the supported models the lowest BIC wins, a two-regime model must beat
+    the null by 2 in BIC, and the empirical piecewise law must beat the physical one by 2 to be
+    chosen over it (they have as many parameters).
     """
     f = _get(data, "f_crit") if f_crit is None else np.asarray(f_crit)
     r = _get(data, "rh") if rh is None else np.asarray(rh)
@@ -1008,9 +1029,17 @@ def fit_rh_law(
         nearest = np.abs(ry[~have, None] - lv_rh[None, :]).argmin(axis=1)
         tau[~have] = lv_tau[nearest]
         weighting = "sqrt(f_crit_err^2 + tau_plateau^2), tau from the plateau MAD"
+    elif n >= 8:
+        tau = _local_scatter(ry, fy, err)
+        weighting = (
+            "sqrt(f_crit_err^2 + tau^2), tau from the MAD of successive differences of RH-sorted "
+            "neighbours (no plateau of 3 or more curves)"
+        )
     else:
         tau[:] = 0.0
-        weighting = "f_crit_err only (no plateau of 3 or more curves); covariance scaled by the scatter"
+        weighting = (
+            "f_crit_err only (too few curves for a scatter estimate); covariance scaled by the scatter"
+        )
     sig = np.sqrt(err**2 + tau**2)
     ys = float(np.median(np.abs(fy))) or float(np.max(np.abs(fy))) or 1.0
     y = fy / ys
@@ -1077,6 +1106,17 @@ def fit_rh_law(
                 reason = (
                     f"one regime: the best two-regime model ({best}) does not beat the null by "
                     f"{DELTA_BIC_TWO_REGIME:g} in BIC (BIC gain {gain:.1f})"
+                )
+            elif (
+                best == "piecewise"
+                and "physical" in ok
+                and fits["physical"].bic - fits["piecewise"].bic < DELTA_BIC_TWO_REGIME
+            ):
+                chosen = "physical"
+                reason = (
+                    f"physical law preferred: the piecewise law's BIC is lower by only "
+                    f"{fits['physical'].bic - fits['piecewise'].bic:.1f} < {DELTA_BIC_TWO_REGIME:g} "
+                    f"(null beaten by {null.bic - fits['physical'].bic:.1f})"
                 )
             else:
                 chosen = best

@@ -378,3 +378,28 @@ def test_fit_is_deterministic_for_a_seed():
     a = fit_rh_law(generate(10), roughness=RQ, diameter=D, n_boot=100, seed=3)
     b = fit_rh_law(generate(10), roughness=RQ, diameter=D, n_boot=100, seed=3)
     assert a.rh_c_ci == b.rh_c_ci and a.rh_c_fit == b.rh_c_fit
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_piecewise_truth_is_told_apart_from_the_physical_law(seed):
+    from afmpipe.humidity import piecewise_model
+
+    data = generate(seed)
+    rng = np.random.default_rng(seed)
+    rh = data["rh"].values
+    truth = piecewise_model(rh, 60e-9, 3e-9, 120e-9, 60.0)
+    data["f_crit"] = ("curve", truth * (1 + 0.05 * rng.standard_normal(rh.size)))
+    res = fit_rh_law(data, roughness=RQ, diameter=D, n_boot=100)
+    assert res.model == "piecewise" and res.fits["physical"].bic - res.fits["piecewise"].bic > 5
+    assert res.rh_c_ci[0] <= 60.0 <= res.rh_c_ci[1]
+    assert np.isnan(res.f_sat)  # no saturation force in the empirical law
+
+
+def test_without_plateau_ids_the_scatter_comes_from_rh_neighbours():
+    data = generate(1).drop_vars("plateau")
+    res = fit_rh_law(data, roughness=RQ, diameter=D, n_boot=100)
+    assert "successive differences" in res.weighting
+    assert res.model in ("physical", "piecewise")
+    assert res.rh_c_ci[0] <= RH_C_TRUE <= res.rh_c_ci[1]
+    hi = data["rh"].values > 80
+    assert np.median(res.sigma[hi]) > 10 * np.median(data["f_crit_err"].values[hi])
