@@ -1,0 +1,204 @@
+"""``afmpipe bench pulloff``: accuracy against speed of the pull-off methods (SPEC section 4).
+
+Two parts, both on curves from :func:`afmpipe.synth.synth_retract_curves` with known F_crit:
+
+1. **Error against S/N.** For S/N from 3 to 1000, three shapes (``clean``; ``tilt+drift``: tilt and
+   drift each uniform in +-10 % of F_crit over the retract; ``multi``: 2-3 rupture events) and each
+   method: median and 95th percentile of |F_crit,est / F_crit,true - 1|, the fraction of curves
+   with a finite result, and microseconds per curve.
+2. **A force map** of 10^4 curves x 2048 samples (1024 approach + 1024 retract, segments labelled):
+   the default method's time against one plain NumPy pass over the same array
+   (``force.min(axis=1)``, the cheapest full pass; ``force.mean(axis=1)`` is shown too) and against
+   a straightforward per-curve Python loop (per curve: retract mask, ``argmin``, ``np.polyfit`` of
+   the far half after the minimum, baseline minus minimum -- what a user would write first).
+
+Times are the best of ``repeat`` runs. A benchmark prints a table; it asserts nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .pulloff import DEFAULT_METHOD, METHODS, pulloff_arrays
+from .synth import synth_retract_curves
+
+__all__ = ["run_bench", "format_table", "loop_reference", "SNRS"]
+
+SNRS = (3, 5, 10, 20, 50, 100, 300, 1000)
+SHAPES = ("clean", "tilt+drift", "multi")
+
+
+def _best(fn, repeat: int) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def loop_reference(force: np.ndarray, z: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """The straightforward per-curve loop: minimum of the retract minus a polyfit baseline."""
+    out = np.full(force.shape[0], np.nan)
+    for i in range(force.shape[0]):
+        r = seg[i] == 2
+        y, zz = force[i, r], z[i, r]
+        j = int(np.argmin(y))
+        tail = slice(j + (y.size - j) // 2, y.size)
+        if y.size - j < 8:
+            continue
+        p = np.polyfit(zz[tail], y[tail], 1)
+        out[i] = np.polyval(p, zz[j]) - y[j]
+    return out
+
+
+def _shape_args(shape: str, n: int, rng: np.random.Generator) -> dict[str, Any]:
+    if shape == "tilt+drift":
+        return {"tilt": rng.uniform(-0.1, 0.1, n), "drift": rng.uniform(-0.1, 0.1, n), "kind": "clean"}
+    if shape == "multi":
+        return {"tilt": 0.0, "drift": 0.0, "kind": "multi"}
+    return {"tilt": 0.0, "drift": 0.0, "kind": "clean"}
+
+
+def run_bench(
+    *,
+    n_curves: int = 2000,
+    n_samples: int = 1024,
+    map_curves: int = 10_000,
+    map_samples: int = 2048,
+    repeat: int = 3,
+    seed: int = 20260302,
+    snrs: tuple[float, ...] = SNRS,
+    methods: tuple[str, ...] | None = None,
+) -> dict[str, Any]:
+    """Run both parts; returns a JSON-able dict (``ratio_to_numpy_pass`` at the top level)."""
+    rng = np.random.default_rng(seed)
+    methods = tuple(methods or METHODS)
+    rows = []
+    for shape in SHAPES:
+        for snr in snrs:
+            f = rng.uniform(0.2e-6, 2.0e-6, n_curves)
+            sc = synth_retract_curves(f, n_samples, snr, rng=rng, **_shape_args(shape, n_curves, rng))
+            for method in methods:
+                res = pulloff_arrays(sc.force, sc.piezo_height, method=method)
+                t = _best(lambda m=method, s=sc: pulloff_arrays(s.force, s.piezo_height, method=m), repeat)
+                rel = np.abs(res["f_crit"] / sc.f_crit - 1.0)
+                ok = np.isfinite(rel)
+                ev_ok = float(np.mean(res["n_events"] == sc.n_events))
+                rows.append(
+                    {
+                        "shape": shape,
+                        "snr": float(snr),
+                        "method": method,
+                        "median_rel_error": float(np.median(rel[ok])) if ok.any() else float("nan"),
+                        "p95_rel_error": float(np.percentile(rel[ok], 95)) if ok.any() else float("nan"),
+                        "finite_fraction": float(ok.mean()),
+                        "event_count_correct": ev_ok,
+                        "us_per_curve": 1e6 * t / n_curves,
+                    }
+                )
+    # ---- the force map
+    f = rng.uniform(0.2e-6, 2.0e-6, map_curves)
+    half = map_samples // 2
+    sc = synth_retract_curves(f, half, 50.0, rng=rng, tilt=rng.uniform(-0.1, 0.1, map_curves))
+    force = np.empty((map_curves, map_samples))
+    force[:, :half] = sc.force[:, ::-1]  # approach: the retract mirrored (labelled approach, not used)
+    force[:, half:] = sc.force
+    z = np.concatenate([sc.piezo_height[:, ::-1], sc.piezo_height], axis=1)
+    seg = np.zeros((map_curves, map_samples), dtype=np.int8)
+    seg[:, half:] = 2
+    t_min = _best(lambda: force.min(axis=1), max(repeat, 5))
+    t_mean = _best(lambda: force.mean(axis=1), max(repeat, 5))
+    t_default = _best(lambda: pulloff_arrays(force, z, seg, method=DEFAULT_METHOD), max(repeat, 5))
+    t_methods = {
+        m: _best(lambda m=m: pulloff_arrays(force, z, seg, method=m), repeat) for m in methods
+    }
+    n_loop = min(map_curves, 2000)
+    t_loop = _best(lambda: loop_reference(force[:n_loop], z[:n_loop], seg[:n_loop]), 1) * map_curves / n_loop
+    res = pulloff_arrays(force, z, seg, method=DEFAULT_METHOD)
+    rel = np.abs(res["f_crit"] / sc.f_crit - 1.0)
+    loop_rel = np.abs(loop_reference(force[:n_loop], z[:n_loop], seg[:n_loop]) / sc.f_crit[:n_loop] - 1.0)
+    force_map = {
+        "n_curves": map_curves,
+        "n_samples": map_samples,
+        "snr": 50.0,
+        "numpy_pass": "force.min(axis=1)",
+        "t_numpy_pass_s": t_min,
+        "t_numpy_mean_s": t_mean,
+        "default_method": DEFAULT_METHOD,
+        "t_default_s": t_default,
+        "t_methods_s": t_methods,
+        "t_loop_s": t_loop,
+        "loop_timed_on": n_loop,
+        "ratio_to_numpy_pass": t_default / t_min,
+        "ratio_to_numpy_mean": t_default / t_mean,
+        "ratio_to_loop": t_default / t_loop,
+        "speedup_over_loop": t_loop / t_default,
+        "median_rel_error_default": float(np.nanmedian(rel)),
+        "median_rel_error_loop": float(np.nanmedian(loop_rel)),
+    }
+    return {
+        "benchmark": "pulloff",
+        "curves_per_point": n_curves,
+        "samples_per_retract": n_samples,
+        "methods": {m: METHODS[m] for m in methods},
+        "accuracy": rows,
+        "force_map": force_map,
+        "ratio_to_numpy_pass": force_map["ratio_to_numpy_pass"],
+        "machine": {"python": platform.python_version(), "numpy": np.__version__,
+                    "processor": platform.machine()},
+    }
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The result as a plain-text table."""
+    lines = [
+        f"pull-off benchmark: {result['curves_per_point']} curves x {result['samples_per_retract']} "
+        "samples per point; |error| = |F_est / F_true - 1|",
+        f"{'shape':<11} {'S/N':>6} {'method':<6} {'median':>9} {'p95':>9} {'finite':>7} {'events ok':>9} "
+        f"{'us/curve':>9}",
+    ]
+    for r in result["accuracy"]:
+        lines.append(
+            f"{r['shape']:<11} {r['snr']:>6g} {r['method']:<6} {100 * r['median_rel_error']:>8.3f}% "
+            f"{100 * r['p95_rel_error']:>8.3f}% {r['finite_fraction']:>7.3f} "
+            f"{r['event_count_correct']:>9.3f} "
+            f"{r['us_per_curve']:>9.2f}"
+        )
+    fm = result["force_map"]
+    lines += [
+        "",
+        f"force map {fm['n_curves']} x {fm['n_samples']} (S/N {fm['snr']:g}):",
+        f"  one NumPy pass ({fm['numpy_pass']}): {1e3 * fm['t_numpy_pass_s']:.1f} ms"
+        f"   (force.mean(axis=1): {1e3 * fm['t_numpy_mean_s']:.1f} ms)",
+        f"  default method '{fm['default_method']}': {1e3 * fm['t_default_s']:.1f} ms"
+        f" = {fm['ratio_to_numpy_pass']:.1f} x the NumPy pass ({fm['ratio_to_numpy_mean']:.1f} x the mean)",
+    ]
+    for m, t in fm["t_methods_s"].items():
+        lines.append(f"  method '{m}': {1e3 * t:.1f} ms")
+    lines += [
+        f"  per-curve Python loop (timed on {fm['loop_timed_on']} curves, scaled): "
+        f"{1e3 * fm['t_loop_s']:.0f} ms"
+        f"  -> default is {fm['speedup_over_loop']:.1f} x faster (ratio {fm['ratio_to_loop']:.3f})",
+        f"  median |error|: default {100 * fm['median_rel_error_default']:.3f}%, loop "
+        f"{100 * fm['median_rel_error_loop']:.3f}%",
+    ]
+    return "\n".join(lines)
+
+
+def main(json_out: bool = False, out_dir: str | Path = "processed", **kwargs: Any) -> dict[str, Any]:
+    """Run, print (table or JSON) and write ``processed/bench_pulloff.{json,txt}``."""
+    result = run_bench(**kwargs)
+    text = format_table(result)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench_pulloff.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    (out / "bench_pulloff.txt").write_text(text + "\n", encoding="utf-8")
+    print(json.dumps(result, indent=2) if json_out else text)
+    return result

@@ -1,0 +1,712 @@
+"""Pull-off force F_crit from the retract segment of each curve, vectorised (SPEC section 4).
+
+The model of a retract curve
+----------------------------
+Force (positive = repulsive) against piezo height z (larger = farther from the sample), in the
+order the samples were taken: a contact line (force falling as the piezo pulls away), the jump-off
+where the probe detaches (one or several rupture events), then the free part, where the force is
+the baseline ``a + b z`` (tilt and a drift that is linear in time are both linear in z for a ramp
+at constant speed) plus noise. The pull-off force is
+
+    F_crit = baseline(z*) - F(z*) > 0  [N]
+
+at the detachment position z*.
+
+Algorithm (all curves of one length at once)
+--------------------------------------------
+1. Calibration: the rawest deflection (``deflection_raw``) is processed in its own unit and the
+   results are multiplied by N per raw unit (``curves.force_factor``: V -> sensitivity x k,
+   m -> k, N -> 1), using the Dataset's spring constant and sensitivity -- F_crit is linear in
+   the deflection, so this is exact and saves a pass over the data.
+2. The retract segment of every curve is brought to the front of an array (a view when all
+   curves share it, as in force maps; a gather otherwise), oriented contact -> free.
+3. One pass over it gives block sums (blocks of ``b`` ~ retract/32 samples): block means of
+   force and z, block sums of squares, block minima and maxima. Everything coarse happens on
+   these (N x ~32) arrays: the minimum block, the robust (Huber IRLS, MAD scale) linear baseline
+   of the free blocks, the rupture events (rising lag-2 steps of the block means that start
+   below the baseline), the free part's start (after the last event), the noise.
+4. A small window (4 blocks) around the jump is gathered at full resolution: the jump sample j is
+   the maximum of a step detector (mean of the next h samples minus mean of the last h);
+   method ``"fit"`` (default) fits a line to the ``b`` attached samples before the jump and
+   evaluates it half a sample step past z_j (the instability lies, on average, half-way to the
+   next sample); a pull-off without a sharp jump (a smooth adhesion well) is evaluated at the
+   vertex of a local parabola instead. Method ``"min"`` takes the raw minimum sample.
+
+Noise sigma: the baseline residual standard deviation at full resolution, from the within-block
+variance (white part; the tilt within a block removed) plus the excess variance of the block
+means (low-frequency part). S/N = F_crit / sigma. The uncertainty ``f_crit_err`` combines the
+baseline's prediction variance at z*, the local line's extrapolation variance and the sampling
+step (uniform, +-half a step).
+
+Quality bits (:data:`afmpipe.curves.QUALITY_FLAGS`, OR-ed into any existing ``quality``):
+``no_retract`` (no retract samples), ``no_free_baseline`` (too little free part after the last
+event, or a retract too short to analyse), ``not_detached`` (the force is still falling at the end
+of the retract), ``saturated`` (a run of >= 4 equal samples at the retract's minimum or maximum:
+the detector or ADC hit its rail), ``multiple_events`` (more than one rupture event),
+``low_snr`` (S/N below ``min_snr``), ``uncalibrated`` (no spring constant / sensitivity).
+F_crit is NaN where it cannot be defined (no retract, no free baseline, not detached,
+uncalibrated).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import xarray as xr
+
+from .curves import QUALITY_FLAGS, SEGMENTS, force_factor, quality_attrs
+
+__all__ = ["extract_pulloff", "pulloff_arrays", "METHODS", "DEFAULT_METHOD", "CARRIED_VARIABLES"]
+
+#: Methods offered: name -> one-line description.
+METHODS: Mapping[str, str] = {
+    "fit": "local line fit of the attached samples before the jump, extrapolated half a step "
+    "(parabola vertex for a smooth well); robust tilted baseline",
+    "min": "raw minimum sample; robust tilted baseline evaluated at its position",
+}
+DEFAULT_METHOD = "fit"
+
+#: Per-curve variables copied from the force-curve Dataset to the result when present.
+CARRIED_VARIABLES = (
+    "acquired",
+    "rh",
+    "temperature",
+    "rh_spread",
+    "plateau",
+    "spring_constant",
+    "spring_constant_source",
+    "sensitivity",
+    "sensitivity_source",
+    "raw_unit",
+    "file",
+    "file_sha256",
+    "format",
+    "index_in_file",
+    "grid_i",
+    "grid_j",
+    "grid_x",
+    "grid_y",
+    "length",
+)
+
+_RETRACT = SEGMENTS["retract"]
+_HUBER_C = 1.5
+_N_BLOCKS = 32
+_CHUNK = 1024  # curves per chunk of the vectorised core
+#: the low-frequency noise between the free part and the jump, relative to its residual variance
+#: about the baseline (a random walk wanders further from a line fitted elsewhere); calibrated on
+#: synthetic random-walk noise so that (F_est - F_true) / f_crit_err has unit spread
+_LF_EXTRAPOLATION = 10.0
+_F = QUALITY_FLAGS
+
+
+def _block_size(n_retract: np.ndarray) -> int:
+    """Samples per block for a group: about 1/32 of the typical retract, 2..64."""
+    n = n_retract[n_retract > 0]
+    if n.size == 0:
+        return 2
+    return int(np.clip(int(np.median(n)) // _N_BLOCKS, 2, 64))
+
+
+def _rowsum(a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+    """Row sums of ``a`` (or of ``a * b``) without a temporary (einsum)."""
+    return np.einsum("ij->i", a) if b is None else np.einsum("ij,ij->i", a, b)
+
+
+def _wls(x: np.ndarray, y: np.ndarray, w: np.ndarray):
+    """Weighted straight-line fit per row (x, y zero where w == 0).
+
+    Returns (value at x0, slope, x0 = weighted mean of x, sum of weights, Sxx).
+    """
+    sw = _rowsum(w)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x0 = _rowsum(w, x) / sw
+        y0 = _rowsum(w, y) / sw
+        dx = x - x0[:, None]
+        wdx = w * dx
+        sxx = _rowsum(wdx, dx)
+        slope = (_rowsum(wdx, y) - y0 * _rowsum(wdx)) / sxx
+    slope = np.where(np.isfinite(slope), slope, 0.0)
+    return y0, slope, x0, sw, sxx
+
+
+def _masked_median(a: np.ndarray, mask: np.ndarray, pad: np.ndarray | None = None) -> np.ndarray:
+    """Row medians of ``a`` over ``mask`` (NaN for an empty row); a sort of short rows.
+
+    ``pad`` (0 where masked, +inf elsewhere) may be given when several medians share a mask.
+    """
+    cnt = mask.sum(1)
+    if pad is None:
+        pad = np.where(mask, 0.0, np.inf)
+    s = np.sort(a + pad, axis=1)
+    rows = np.arange(a.shape[0])
+    lo = s[rows, np.maximum((cnt - 1) // 2, 0)]
+    hi = s[rows, np.maximum(cnt // 2, 0)]
+    return np.where(cnt > 0, 0.5 * (lo + hi), np.nan)
+
+
+def _resistant_start(x: np.ndarray, y: np.ndarray, mask: np.ndarray):
+    """Tukey's resistant line per row: through the medians of y in the first and the second half
+    of the masked points (x at the halves' means: the blocks are evenly spaced in z)."""
+    nb = mask.shape[1]
+    kidx = np.arange(nb)[None, :]
+    first = mask.argmax(1)
+    last = nb - 1 - mask[:, ::-1].argmax(1)
+    mid = (first + last + 1) / 2.0
+    left = mask & (kidx < mid[:, None])
+    right = mask & (kidx >= mid[:, None])
+    lf, rf = left.astype(float), right.astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        xl = _rowsum(lf, x) / _rowsum(lf)
+        xr = _rowsum(rf, x) / _rowsum(rf)
+        yl, yr = _masked_median(y, left), _masked_median(y, right)
+        slope = (yr - yl) / (xr - xl)
+        x0 = 0.5 * (xl + xr)
+        y0 = 0.5 * (yl + yr)
+    ok = np.isfinite(slope) & np.isfinite(y0) & np.isfinite(x0)
+    return np.where(ok, y0, 0.0), np.where(ok, slope, 0.0), np.where(ok, x0, 0.0)
+
+
+def _robust_line(x: np.ndarray, y: np.ndarray, mask: np.ndarray, iterations: int = 3, start=None):
+    """Huber IRLS straight line per row over ``mask`` (``x``, ``y`` finite everywhere).
+
+    Started from Tukey's resistant line (or from ``start`` = (y0, slope, x0), a robust line of a
+    neighbouring set), with the scale fixed at 1.4826 x the MAD of its residuals, so that a few
+    outlying blocks at the edge (a late rupture, a ringing) cannot lever the line. Returns
+    (y0, slope, x0, sum w, Sxx, sigma, robust sigma): ``sigma`` is the weighted RMS residual,
+    ``robust sigma`` 1.4826 x the MAD of the starting line's residuals.
+    """
+    mf = mask.astype(float)
+    y0, slope, x0 = _resistant_start(x, y, mask) if start is None else start
+    n = _rowsum(mf)
+    r = (y - y0[:, None] - slope[:, None] * (x - x0[:, None])) * mf
+    rsigma = 1.4826 * _masked_median(np.abs(r), mask)
+    scale = np.where(np.isfinite(rsigma) & (rsigma > 0), rsigma, np.inf)[:, None] * _HUBER_C
+    w = mf
+    sw, sxx = n, np.zeros(len(n))
+    for _ in range(iterations):
+        w = np.minimum(1.0, scale / np.maximum(np.abs(r), 1e-300)) * mf
+        y0, slope, x0, sw, sxx = _wls(x, y, w)
+        r = (y - y0[:, None] - slope[:, None] * (x - x0[:, None])) * mf
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sigma = np.sqrt(_rowsum(w * r, r) / sw * n / np.maximum(n - 2, 1))
+    return y0, slope, x0, sw, sxx, sigma, rsigma
+
+
+def _gather(a: np.ndarray, start: np.ndarray, width: int, limit: np.ndarray | None = None):
+    """Rows ``a[i, start_i : start_i + width]`` (N x width) and a mask of finite values in [0, limit_i).
+
+    A flat ``take`` on the array's memory when its rows are evenly spaced (a C-contiguous array or
+    a column slice of one, as the retract views are); fancy indexing otherwise.
+    """
+    n, m = a.shape
+    idx = start[:, None] + np.arange(width)[None, :]
+    hi = m if limit is None else limit[:, None]
+    ok = (idx >= 0) & (idx < hi)
+    np.minimum(idx, max(m - 1, 0), out=idx)
+    np.maximum(idx, 0, out=idx)
+    item = a.itemsize
+    if n and m and a.strides[1] == item and a.strides[0] % item == 0 and a.strides[0] >= m * item:
+        rs = a.strides[0] // item
+        flat = np.lib.stride_tricks.as_strided(a, shape=((n - 1) * rs + m,), strides=(item,), writeable=False)
+        idx += (np.arange(n) * rs)[:, None]
+        vals = flat.take(idx)
+    else:
+        vals = a[np.arange(n)[:, None], idx]
+    ok &= np.isfinite(vals)
+    return vals, ok
+
+
+def _rle_count(cond: np.ndarray) -> np.ndarray:
+    """Number of runs of True along axis 1."""
+    if cond.shape[1] == 0:
+        return np.zeros(cond.shape[0], dtype=np.int64)
+    starts = cond[:, 1:] & ~cond[:, :-1]
+    return starts.sum(1) + cond[:, 0]
+
+
+def _equal_pairs(vals: np.ndarray, ok: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Adjacent pairs of samples both exactly equal to ``target`` (a detector rail shows many)."""
+    eq = ok & (vals == target[:, None])
+    return (eq[:, 1:] & eq[:, :-1]).sum(1)
+
+
+def _retract_block(y: np.ndarray, z: np.ndarray, seg: np.ndarray):
+    """Retract samples of each row moved to the front and oriented contact -> free.
+
+    The retract is taken as one block from its first sample to its last (segments are blocks in
+    time order). Returns (yr, zr, nret): arrays N x Lr (NaN past each curve's ``nret``), views
+    when every curve has the same retract (force maps), a gathered copy otherwise.
+    """
+    n, length = y.shape
+    if n == 0 or length == 0:
+        return np.empty((n, 0)), np.empty((n, 0)), np.zeros(n, dtype=np.int64)
+    rows = np.arange(n)
+    first = seg.argmax(1)  # codes: -1 padding, 0 approach, 1 dwell, 2 retract -> first retract sample
+    has = seg[rows, first] == _RETRACT
+    ends_in_retract = seg[:, -1] == _RETRACT
+    last = np.full(n, length - 1)
+    odd = np.flatnonzero(has & ~ends_in_retract)
+    if odd.size:  # retract followed by something else: find its end the slow way
+        r = seg[odd] == _RETRACT
+        last[odd] = length - 1 - r[:, ::-1].argmax(1)
+    nret = np.where(has, last - first + 1, 0)
+    if not has.any():
+        return np.empty((n, 0)), np.empty((n, 0)), nret
+    z_first = z[rows, first]
+    z_last = z[rows, last]
+    flip = has & (z_last < z_first)
+    if has.all() and not flip.any() and (first == first[0]).all() and (last == last[0]).all():
+        return y[:, first[0] : last[0] + 1], z[:, first[0] : last[0] + 1], nret
+    lr = int(nret.max())
+    j = np.arange(lr)[None, :]
+    idx = np.where(flip[:, None], last[:, None] - j, first[:, None] + j)
+    inside = j < nret[:, None]
+    idx = np.clip(idx, 0, length - 1)
+    keep = inside & (np.take_along_axis(seg, idx, axis=1) == _RETRACT)
+    yr = np.where(keep, np.take_along_axis(y, idx, axis=1), np.nan)
+    zr = np.where(keep, np.take_along_axis(z, idx, axis=1), np.nan)
+    return yr, zr, nret
+
+
+def pulloff_arrays(
+    y: np.ndarray,
+    z: np.ndarray,
+    seg: np.ndarray | None = None,
+    *,
+    method: str = DEFAULT_METHOD,
+    min_snr: float = 5.0,
+    event_fraction: float = 0.1,
+    event_sigma: float = 5.0,
+) -> dict[str, np.ndarray]:
+    """Pull-off of curves of one length held in plain arrays (the vectorised core).
+
+    Parameters
+    ----------
+    y
+        Force (or raw deflection: every output but ``detach_height`` is in its unit), N x L.
+    z
+        Piezo height [m], N x L, larger = farther from the sample.
+    seg
+        Segment codes N x L (:data:`afmpipe.curves.SEGMENTS`); None = every sample is retract.
+    method
+        One of :data:`METHODS`.
+    min_snr
+        S/N below which ``low_snr`` is set.
+    event_fraction, event_sigma
+        A rupture event is a rise of at least ``event_fraction`` x F_crit and ``event_sigma`` x the
+        noise of a block-mean difference.
+
+    Returns
+    -------
+    dict of 1-d arrays
+        ``f_crit``, ``f_crit_err``, ``detach_height``, ``noise``, ``snr``, ``n_events``,
+        ``baseline``, ``baseline_slope``, ``quality`` (uint16 bits).
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown pull-off method {method!r}; use one of {sorted(METHODS)}")
+    y = np.asarray(y, dtype=float)
+    z = np.asarray(z, dtype=float)
+    if y.ndim != 2 or z.shape != y.shape:
+        raise ValueError("y and z must be 2-d arrays of one shape (curve, sample)")
+    n = y.shape[0]
+    if seg is None:
+        yr, zr = y, z
+        nret = np.full(n, y.shape[1])
+        finite_rows = np.isfinite(y[:, -1]) & np.isfinite(z[:, -1])
+        if not finite_rows.all():  # padded rows: count their finite prefix
+            nret = np.where(finite_rows, nret, np.isfinite(y).sum(1))
+    else:
+        yr, zr, nret = _retract_block(y, z, np.asarray(seg))
+    out = {
+        "f_crit": np.full(n, np.nan),
+        "f_crit_err": np.full(n, np.nan),
+        "detach_height": np.full(n, np.nan),
+        "noise": np.full(n, np.nan),
+        "snr": np.full(n, np.nan),
+        "n_events": np.zeros(n, dtype=np.int64),
+        "baseline": np.full(n, np.nan),
+        "baseline_slope": np.full(n, np.nan),
+        "quality": np.zeros(n, dtype=np.uint16),
+    }
+    out["quality"][nret == 0] |= _F["no_retract"]
+    b = _block_size(nret)
+    nb = yr.shape[1] // b
+    usable = (nret >= 6 * b) & (nb >= 6)
+    out["quality"][(nret > 0) & ~usable] |= _F["no_free_baseline"]
+    if not usable.any():
+        return out
+    if not usable.all():
+        sel = np.flatnonzero(usable)
+        yr, zr = yr[sel], zr[sel]
+    else:
+        sel = slice(None)
+    # rows in chunks: the per-curve work arrays then stay in the CPU cache
+    n_sel = yr.shape[0]
+    parts = [
+        _core(yr[i : i + _CHUNK], zr[i : i + _CHUNK], b, nb, method, event_fraction, event_sigma)
+        for i in range(0, n_sel, _CHUNK)
+    ]
+    for key in parts[0]:
+        val = np.concatenate([p[key] for p in parts])
+        if key == "quality":
+            out["quality"][sel] |= val
+        else:
+            out[key][sel] = val
+    low = ~(out["snr"] >= min_snr) & np.isfinite(out["f_crit"])
+    out["quality"][low] |= _F["low_snr"]
+    return out
+
+
+def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
+    n, lr = yr.shape
+    rows = np.arange(n)
+    lim = np.full(n, lr)
+    # --- the one pass over the data: block means (a NaN makes its block invalid)
+    blocks = yr[:, : nb * b].reshape(n, nb, b)
+    bmean = np.einsum("ijk->ij", blocks) / b
+    bmin = blocks.min(2)  # locates a sharp pull-off that a short contact line hides in the means
+    zmean = 0.5 * (zr[:, 0 : nb * b : b] + zr[:, b - 1 : nb * b : b])  # z is smooth within a block
+    bvalid = np.isfinite(bmean) & np.isfinite(zmean)
+    bmean = np.where(bvalid, bmean, np.nan)
+    bmean0 = np.where(bvalid, bmean, 0.0)  # finite copies for the fits
+    zmean0 = np.where(bvalid, zmean, 0.0)
+    kidx = np.arange(nb)[None, :]
+    anyv = bvalid.any(1)
+    kend = np.where(anyv, nb - 1 - bvalid[:, ::-1].argmax(1), 0)
+    quality = np.zeros(n, dtype=np.uint16)
+
+    # --- coarse minimum
+    km = np.where(bvalid, bmean, np.inf).argmin(1)
+    not_detached = km >= kend
+    quality[not_detached] |= _F["not_detached"]
+
+    # --- first baseline: the far part (last 30 % of the blocks, after the minimum)
+    far = bvalid & (kidx >= np.maximum(km + 2, kend - np.maximum(2, (0.3 * kend).astype(int)))[:, None])
+    far_ok = far.sum(1) >= 3
+    far = np.where(far_ok[:, None], far, bvalid & (kidx >= (km + 2)[:, None]))
+    y0, sl, x0, _, _, _, sig_b = _robust_line(zmean0, bmean0, far, iterations=2)
+    base_b = y0[:, None] + sl[:, None] * (zmean - x0[:, None])
+    depth = base_b[rows, km] - bmean[rows, km]
+
+    # --- rupture events: rising lag-2 steps of the block means that start below the baseline
+    sig_b0 = np.where(np.isfinite(sig_b), sig_b, 0.0)
+    thr = np.maximum(event_sigma * sig_b0 * np.sqrt(2.0), event_fraction * np.abs(depth))
+    step = np.full((n, nb), -np.inf)
+    with np.errstate(invalid="ignore"):
+        lag2 = bmean[:, 2:] - bmean[:, :-2]
+        step[:, 1:-1] = np.where(np.isfinite(lag2), lag2, -np.inf)
+        below = np.zeros((n, nb), dtype=bool)
+        below[:, 1:] = (base_b[:, :-1] - bmean[:, :-1]) > thr[:, None]
+    cond = (step > thr[:, None]) & below & (kidx <= (kend - 1)[:, None])
+    n_events = _rle_count(cond)
+    has_ev = cond.any(1)
+    k_last = np.where(has_ev, nb - 1 - cond[:, ::-1].argmax(1), km)
+    k_last = np.maximum(k_last, km)
+
+    # --- final baseline: every valid block after the last event (plus a gap)
+    gap = 1 + (0.05 * (kend - k_last)).astype(int)
+    free = bvalid & (kidx >= (k_last + 1 + gap)[:, None])
+    n_free = free.sum(1)
+    no_free = (n_free < 3) & ~not_detached
+    quality[no_free] |= _F["no_free_baseline"]
+    y0, sl, x0, swf, sxx, sig_b, _ = _robust_line(zmean0, bmean0, free, iterations=2, start=(y0, sl, x0))
+
+    # --- noise: within-block variance of the last 4 valid blocks (tilt removed) + block-mean excess
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dz = np.abs(zmean[rows, kend] - zmean[:, 0]) / np.maximum(kend, 1) / b  # z step per sample
+    dz = np.where(np.isfinite(dz), dz, 0.0)
+    nt = 2  # blocks at the far end whose within-block variance gives the white noise
+    k4 = np.maximum(kend - (nt - 1), 0)
+    tail, tail_ok = _gather(yr, k4 * b, nt * b, lim)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if tail_ok.all():
+            tail = tail.reshape(n, nt, b)
+            t_dev = tail - tail.mean(2)[:, :, None]
+            var_blocks = np.einsum("ijk,ijk->ij", t_dev, t_dev) / (b - 1)
+        else:
+            tail = np.where(tail_ok, tail, 0.0).reshape(n, nt, b)
+            tail_n = tail_ok.reshape(n, nt, b).sum(2)
+            t_dev = np.where(tail_ok.reshape(n, nt, b), tail - (tail.sum(2) / tail_n)[:, :, None], 0.0)
+            var_blocks = np.einsum("ijk,ijk->ij", t_dev, t_dev) / (tail_n - 1)
+        var_blocks -= (sl * dz)[:, None] ** 2 * (b * b - 1) / 12.0 * b / (b - 1)
+        tail_free = (np.arange(nt)[None, :] + k4[:, None]) >= (k_last + 1 + gap)[:, None]
+        use = np.where(tail_free.any(1)[:, None], tail_free, True) & np.isfinite(var_blocks)
+        var_w = np.maximum(np.where(use, var_blocks, 0.0).sum(1) / use.sum(1), 0.0)
+        var_lf = np.maximum(sig_b**2 - var_w / b, 0.0)
+        sigma = np.sqrt(var_w + var_lf)
+
+    # --- detector saturation at the top of the retract (contact) -- rail = flat equal samples
+    head = yr[:, : min(2 * b, lr)]
+    head_ok = np.isfinite(head)
+    sat_top = _equal_pairs(head, head_ok, np.where(head_ok, head, -np.inf).max(1)) >= 3
+
+    # --- the anchor of the pull-off: the minimum block of the means, or the block of the deepest
+    # sample when that is significantly deeper (a main rupture inside a short contact line, whose
+    # remaining neck then reaches lower block means than the ruptured block)
+    kb = np.where(bvalid, bmin, np.inf).argmin(1)
+    near = np.where(bvalid & (np.abs(kidx - km[:, None]) <= 1), bmin, np.inf).min(1)
+    deeper = (kb < km - 1) & (bmin[rows, kb] < near - 3.0 * sigma)
+    ka = np.where(deeper, kb, km)
+
+    # --- fine window around the jump: it lies in [ka b, (ka + 2) b)
+    h = max(2, b // 2)
+    w0 = ka * b - h
+    width = 2 * b + 2 * h
+    yw, okw = _gather(yr, w0, width, lim)
+    all_ok = bool(okw.all())
+    wmin_pos = (yw if all_ok else np.where(okw, yw, np.inf)).argmin(1)
+    ymin = yw[rows, wmin_pos]
+    sat = sat_top | (_equal_pairs(yw, okw, ymin) >= 3)
+    quality[sat] |= _F["saturated"]
+
+    c = np.zeros((n, width + 1))
+    cn = np.zeros((n, width + 1))
+    np.cumsum(yw if all_ok else np.where(okw, yw, 0.0), axis=1, out=c[:, 1:])
+    if all_ok:
+        cn[:, 1:] = np.arange(1, width + 1)
+    else:
+        np.cumsum(okw, axis=1, out=cn[:, 1:])
+    pos = np.arange(h - 1, width - h)  # candidate last-attached samples p: after = [p+1, p+h]
+    lo, mid, hi = slice(0, width - 2 * h + 1), slice(h, width - h + 1), slice(2 * h, width + 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if all_ok:
+            after = (c[:, hi] - c[:, mid]) / h
+            before = (c[:, mid] - c[:, lo]) / h
+        else:
+            after = (c[:, hi] - c[:, mid]) / (cn[:, hi] - cn[:, mid])
+            before = (c[:, mid] - c[:, lo]) / (cn[:, mid] - cn[:, lo])
+        tstat = after - before
+        # the main rupture starts from the deepest attached level: later, shallower steps
+        # (further events) are not candidates even when they are larger
+        bmin_ = np.where(np.isfinite(before), before, np.inf).min(1)
+        tol = 0.25 * np.abs(depth) + 3.0 * sig_b * np.sqrt(b / h)
+        tstat = np.where(before <= (bmin_ + tol)[:, None], tstat, -np.inf)
+    if not all_ok:
+        tstat = np.where(np.isfinite(tstat), tstat, -np.inf)
+    jpos = tstat.argmax(1)
+    j = pos[jpos]
+    jump = tstat[rows, jpos]
+
+    # line through the b attached samples before the jump (j inclusive), half a step past z_j
+    m = b
+    ja = w0 + j  # in retract coordinates
+    ly, lok = _gather(yr, ja - m + 1, m, lim)
+    lz, lokz = _gather(zr, ja - m + 1, m, lim)
+    lok &= lokz
+    ly = np.where(lok, ly, 0.0)
+    lz = np.where(lok, lz, 0.0)
+    zj = lz[:, -1]
+    zj1 = zr[rows, np.minimum(ja + 1, lr - 1)]
+    dstep = np.where(np.isfinite(zj1) & (ja + 1 < lr), zj1 - zj, dz)
+    z_star = zj + 0.5 * dstep
+    ly0, lsl, lx0, lsw, lsxx = _wls(lz, ly, lok.astype(float))
+    f_line = ly0 + lsl * (z_star - lx0)
+
+    base_star = y0 + sl * (z_star - x0)
+    depth_fine = base_star - f_line
+    # sharp: the force right after the jump (mean of h samples) has recovered a quarter of the depth
+    rise = after[rows, jpos] - f_line
+    sharp = (rise > 0.25 * np.abs(depth_fine)) & (jump > event_sigma * sigma * np.sqrt(2.0 / h))
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if method == "fit":
+            f_smooth = np.full(n, np.nan)
+            z_smooth = np.full(n, np.nan)
+            sm = np.flatnonzero(~sharp)
+            if sm.size:  # smooth well: parabola vertex over +-2h samples around the smoothed minimum
+                zw, okz = _gather(zr[sm], w0[sm], width, lim[sm])
+                f_smooth[sm], z_smooth[sm] = _parabola_min(
+                    yw[sm], zw, okw[sm] & okz, c[sm], cn[sm], h
+                )
+            f_at = np.where(sharp, f_line, f_smooth)
+            z_at = np.where(sharp, z_star, z_smooth)
+            var_line = np.where(
+                sharp,
+                var_w * (1.0 / np.maximum(lsw, 1) + (z_star - lx0) ** 2 / np.where(lsxx > 0, lsxx, np.inf))
+                + (lsl * dstep) ** 2 / 12.0,
+                var_w * 3.0 / (4 * h + 1),
+            )
+        else:  # "min": the raw minimum sample near the pull-off
+            f_at = ymin
+            z_at = zr[rows, np.minimum(w0 + wmin_pos, lr - 1)]
+            var_line = var_w
+        base_at = y0 + sl * (z_at - x0)
+        f_crit = base_at - f_at
+        lever = (z_at - x0) ** 2 / np.where(sxx > 0, sxx, np.inf)
+        var_base = sig_b**2 * (1.0 / np.maximum(swf, 1e-300) + lever)
+        # the low-frequency part does not average out between the baseline and the jump
+        err = np.sqrt(var_base + var_line + _LF_EXTRAPOLATION * var_lf)
+        snr = f_crit / sigma
+    # the main rupture is an event even where the block means did not resolve it
+    jb = (w0 + j) // b
+    seen = (cond & (np.abs(kidx - jb[:, None]) <= 2)).any(1)
+    n_events = n_events + (sharp & ~seen)
+    n_events = np.maximum(n_events, 1)
+    undefined = not_detached | no_free
+    quality[(n_events > 1) & ~undefined] |= _F["multiple_events"]
+    return {
+        "f_crit": np.where(undefined, np.nan, f_crit),
+        "f_crit_err": np.where(undefined, np.nan, err),
+        "detach_height": np.where(undefined, np.nan, z_at),
+        "noise": sigma,
+        "snr": np.where(undefined, np.nan, snr),
+        "n_events": np.where(undefined, 0, n_events),
+        "baseline": base_at,
+        "baseline_slope": sl,
+        "quality": quality,
+    }
+
+
+def _parabola_min(yw, zw, okw, c, cn, h):
+    """Vertex of a parabola fitted over +-2h samples around the minimum of the h-sample moving mean."""
+    n, width = yw.shape
+    rows = np.arange(n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mov = (c[:, h:] - c[:, :-h]) / (cn[:, h:] - cn[:, :-h])  # mean of samples [i, i+h)
+    mov = np.where(np.isfinite(mov), mov, np.inf)
+    i0 = mov.argmin(1) + h // 2
+    half = 2 * h
+    idx = i0[:, None] + np.arange(-half, half + 1)[None, :]
+    ok = (idx >= 0) & (idx < width)
+    idx = np.clip(idx, 0, width - 1)
+    ok &= np.take_along_axis(okw, idx, 1)
+    yy = np.take_along_axis(yw, idx, 1)
+    zz = np.take_along_axis(zw, idx, 1)
+    zc = zw[rows, np.clip(i0, 0, width - 1)]
+    u = np.where(ok, zz - zc[:, None], 0.0)
+    w = ok.astype(float)
+    yy = np.where(ok, yy, 0.0)
+    s = [(w * u**p).sum(1) for p in range(5)]
+    t = [(w * yy * u**p).sum(1) for p in range(3)]
+    a = np.stack(
+        [np.stack([s[i], s[i + 1], s[i + 2]], -1) for i in range(3)],
+        -2,
+    )
+    rhs = np.stack(t, -1)
+    det = np.linalg.det(a)
+    good = np.isfinite(det) & (np.abs(det) > 0)
+    coef = np.full((n, 3), np.nan)
+    if good.any():
+        coef[good] = np.linalg.solve(a[good], rhs[good][..., None])[..., 0]
+    c0, c1, c2 = coef[:, 0], coef[:, 1], coef[:, 2]
+    umax = np.where(ok, np.abs(u), 0).max(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        uv = np.where(c2 > 0, -c1 / (2 * c2), 0.0)
+    uv = np.clip(uv, -umax, umax)
+    fv = c0 + c1 * uv + c2 * uv * uv
+    fallback = mov[rows, np.clip(i0 - h // 2, 0, mov.shape[1] - 1)]
+    fv = np.where(np.isfinite(fv) & (c2 > 0), fv, fallback)
+    return fv, zc + uv
+
+
+def _result_attrs() -> dict[str, dict]:
+    return {
+        "f_crit": {"units": "N", "long_name": "pull-off force F_crit (baseline minus force at detachment)"},
+        "f_crit_err": {"units": "N", "long_name": "standard uncertainty of f_crit (from the baseline noise)"},
+        "detach_height": {"units": "m", "long_name": "piezo height at detachment"},
+        "noise": {"units": "N", "long_name": "noise sigma of the free part of the retract"},
+        "snr": {"units": "1", "long_name": "signal-to-noise ratio f_crit / noise"},
+        "n_events": {"units": "1", "long_name": "number of rupture events in the retract"},
+        "baseline": {"units": "N", "long_name": "free baseline at the detachment position"},
+        "baseline_slope": {"units": "N/m", "long_name": "slope of the free baseline against piezo height"},
+    }
+
+
+def extract_pulloff(
+    curves: xr.Dataset,
+    method: str = DEFAULT_METHOD,
+    *,
+    min_snr: float = 5.0,
+    event_fraction: float = 0.1,
+    event_sigma: float = 5.0,
+) -> xr.Dataset:
+    """Pull-off force of every curve of a force-curve Dataset (SPEC section 4).
+
+    Parameters
+    ----------
+    curves
+        A force-curve Dataset (:mod:`afmpipe.curves`): ``piezo_height``, ``segment`` and
+        ``deflection_raw`` with ``raw_unit``, ``spring_constant``, ``sensitivity`` (or ``force``).
+    method
+        ``"fit"`` (default) or ``"min"``; see :data:`METHODS` and the module docstring.
+    min_snr
+        S/N below which the ``low_snr`` bit is set.
+    event_fraction, event_sigma
+        Smallest rupture event counted: a fraction of F_crit and a multiple of the block noise.
+
+    Returns
+    -------
+    xr.Dataset
+        Dim ``curve``: ``f_crit`` [N], ``f_crit_err`` [N], ``detach_height`` [m], ``noise`` [N],
+        ``snr``, ``n_events``, ``baseline``, ``baseline_slope``, ``quality`` (bits of
+        :data:`afmpipe.curves.QUALITY_FLAGS`, OR-ed with the input's), ``time`` (= ``acquired``,
+        UTC) and the per-curve variables of :data:`CARRIED_VARIABLES` that are present.
+    """
+    n = curves.sizes.get("curve", 0)
+    n_sample = curves.sizes.get("sample", 0)
+    if "deflection_raw" in curves and "raw_unit" in curves:
+        raw = curves["deflection_raw"].values
+        k = curves["spring_constant"].values if "spring_constant" in curves else np.full(n, np.nan)
+        s = curves["sensitivity"].values if "sensitivity" in curves else np.full(n, np.nan)
+        factor = force_factor(curves["raw_unit"].values, k, s)
+    else:
+        raw = curves["force"].values
+        factor = np.ones(n)
+    z = curves["piezo_height"].values
+    seg = curves["segment"].values if "segment" in curves else np.full((n, n_sample), _RETRACT, np.int8)
+    length = curves["length"].values.astype(np.int64) if "length" in curves else np.full(n, n_sample)
+
+    res = {
+        "f_crit": np.full(n, np.nan),
+        "f_crit_err": np.full(n, np.nan),
+        "detach_height": np.full(n, np.nan),
+        "noise": np.full(n, np.nan),
+        "snr": np.full(n, np.nan),
+        "n_events": np.zeros(n, dtype=np.int64),
+        "baseline": np.full(n, np.nan),
+        "baseline_slope": np.full(n, np.nan),
+        "quality": np.zeros(n, dtype=np.uint16),
+    }
+    for lg in np.unique(length):
+        idx = np.flatnonzero(length == lg)
+        lg = int(min(max(lg, 0), n_sample))
+        if idx.size == n:
+            part = pulloff_arrays(raw[:, :lg], z[:, :lg], seg[:, :lg], method=method, min_snr=min_snr,
+                                  event_fraction=event_fraction, event_sigma=event_sigma)
+        else:
+            part = pulloff_arrays(raw[idx, :lg], z[idx, :lg], seg[idx, :lg], method=method,
+                                  min_snr=min_snr, event_fraction=event_fraction, event_sigma=event_sigma)
+        for key, val in part.items():
+            res[key][idx] = val
+    # raw units -> newtons (F_crit is linear in the deflection)
+    uncal = ~(np.isfinite(factor) & (factor > 0))
+    fac = np.where(uncal, np.nan, factor)
+    for key in ("f_crit", "f_crit_err", "noise", "baseline", "baseline_slope"):
+        res[key] = res[key] * fac
+    res["snr"] = np.where(uncal, np.nan, res["snr"])
+    quality = res["quality"]
+    quality[uncal] |= _F["uncalibrated"]
+    if "quality" in curves:
+        quality |= curves["quality"].values.astype(np.uint16)
+
+    attrs = _result_attrs()
+    data = {key: ("curve", res[key], attrs[key]) for key in attrs}
+    data["quality"] = ("curve", quality, quality_attrs())
+    for name in CARRIED_VARIABLES:
+        if name in curves and curves[name].dims == ("curve",):
+            data[name] = ("curve", curves[name].values, dict(curves[name].attrs))
+    if "acquired" in curves:
+        data["time"] = ("curve", curves["acquired"].values, {"long_name": "acquisition time (UTC)"})
+    out = xr.Dataset(data, coords={k: v for k, v in curves.coords.items() if v.dims == ("curve",)})
+    out.attrs.update(
+        {
+            "pulloff_method": method,
+            "pulloff_method_description": METHODS[method],
+            "min_snr": float(min_snr),
+            "event_fraction": float(event_fraction),
+            "event_sigma": float(event_sigma),
+        }
+    )
+    return out
