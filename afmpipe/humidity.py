@@ -394,11 +394,14 @@ def _rho(loss: str, u: np.ndarray):
 # ---------------------------------------------------------------------------------------------
 
 
-def _profile(spec: RHModel, rh, y, w, mult, grid, fixed: Mapping[str, float]):
+def _profile(spec: RHModel, rh, y, w, mult, grid, fixed: Mapping[str, float], budget: float = 4e6):
     """Best breakpoint and linear parameters for each row of ``mult``.
 
-    Minimises ``sum_i mult_bi w_i (y_i - X_i(c) beta)^2`` over beta (closed form) and c (grid +
-    parabolic refinement). ``mult`` (B, n) holds bootstrap multiplicities (ones for the data).
+    Minimises ``sum_i mult_bi w_i (y_i - X_i(c) beta)^2`` over beta (closed form: normal
+    equations, all replicates and grid points at once as matrix products) and c (grid, then a
+    parabola through the three best points). ``mult`` (B, n) holds bootstrap multiplicities
+    (ones for the data). Work arrays are chunked over grid points and replicates so that none
+    exceeds about ``budget`` numbers (force maps of 10^4 curves fit in memory).
 
     Returns
     -------
@@ -407,46 +410,44 @@ def _profile(spec: RHModel, rh, y, w, mult, grid, fixed: Mapping[str, float]):
     free = [j for j, p in enumerate(spec.linear) if p not in fixed]
     fixed_idx = [(j, fixed[p]) for j, p in enumerate(spec.linear) if p in fixed]
     grid = np.atleast_1d(np.asarray(grid if grid is not None else [np.nan], dtype=float))
-    X = (
-        spec.design(rh[None, :], grid[:, None])
-        if spec.breakpoint
-        else np.broadcast_to(spec.design(rh)[None], (1, rh.size, len(spec.linear)))
-    )  # (G, n, k)
-    X = np.broadcast_to(X, (grid.size, rh.size, len(spec.linear)))
-    yg = np.broadcast_to(y, (grid.size, rh.size)).copy()
-    for j, v in fixed_idx:
-        yg = yg - v * X[:, :, j]
-    Xf = X[:, :, free]  # (G, n, k)
-    G, n, k = Xf.shape
-    Q = np.einsum("gik,gil->igkl", Xf, Xf).reshape(n, G * k * k)
-    P = np.einsum("gik,gi->igk", Xf, yg).reshape(n, G * k)
-    Y2 = (yg**2).T  # (n, G)
+    G, n, k = grid.size, rh.size, len(free)
     B = mult.shape[0]
-    c_best = np.empty(B)
-    beta_best = np.empty((B, k))
-    chunk = max(1, int(4e6 // max(1, G * k * k)))
-    for s in range(0, B, chunk):
-        W = mult[s : s + chunk] * w[None, :]
-        A = (W @ Q).reshape(-1, G, k, k)
-        b = (W @ P).reshape(-1, G, k)
-        yy = W @ Y2
-        ridge = 1e-12 * np.trace(A, axis1=-2, axis2=-1)[..., None, None] * np.eye(k) + 1e-300
-        beta = np.linalg.solve(A + ridge, b[..., None])[..., 0]
-        sse = yy - np.einsum("bgk,bgk->bg", b, beta)
-        j = np.argmin(sse, axis=1)
-        rows = np.arange(sse.shape[0])
-        cb = grid[j].copy()
-        if G >= 3:
-            jj = np.clip(j, 1, G - 2)
-            s0, s1, s2 = sse[rows, jj - 1], sse[rows, jj], sse[rows, jj + 1]
-            den = s0 - 2.0 * s1 + s2
-            inner = (j == jj) & (den > 0)
-            step = grid[1] - grid[0]
-            delta = np.where(inner, 0.5 * (s0 - s2) / np.where(den > 0, den, 1.0), 0.0)
-            cb = cb + np.clip(delta, -0.5, 0.5) * step
-        c_best[s : s + chunk] = cb
-        beta_best[s : s + chunk] = beta[rows, j]
-    return c_best, beta_best
+    sse = np.empty((B, G))
+    beta_all = np.empty((B, G, k))
+    g_chunk = int(max(1, min(G, budget // max(1, n * k * k))))
+    for g0 in range(0, G, g_chunk):
+        gs = grid[g0 : g0 + g_chunk]
+        X = spec.design(rh[None, :], gs[:, None]) if spec.breakpoint else spec.design(rh)[None]
+        X = np.broadcast_to(X, (gs.size, n, len(spec.linear)))
+        yg = np.broadcast_to(y, (gs.size, n)).copy()
+        for j, v in fixed_idx:
+            yg = yg - v * X[:, :, j]
+        Xf = X[:, :, free]  # (Gc, n, k)
+        Gc = gs.size
+        Q = np.einsum("gik,gil->igkl", Xf, Xf).reshape(n, Gc * k * k)
+        P = np.einsum("gik,gi->igk", Xf, yg).reshape(n, Gc * k)
+        Y2 = (yg**2).T  # (n, Gc)
+        b_chunk = int(max(1, budget // max(1, Gc * k * k)))
+        for s0 in range(0, B, b_chunk):
+            W = mult[s0 : s0 + b_chunk] * w[None, :]
+            A = (W @ Q).reshape(-1, Gc, k, k)
+            b = (W @ P).reshape(-1, Gc, k)
+            ridge = 1e-12 * np.trace(A, axis1=-2, axis2=-1)[..., None, None] * np.eye(k) + 1e-300 * np.eye(k)
+            beta = np.linalg.solve(A + ridge, b[..., None])[..., 0]
+            sse[s0 : s0 + b_chunk, g0 : g0 + Gc] = W @ Y2 - np.einsum("bgk,bgk->bg", b, beta)
+            beta_all[s0 : s0 + b_chunk, g0 : g0 + Gc] = beta
+    j = np.argmin(sse, axis=1)
+    rows = np.arange(B)
+    c_best = grid[j].copy()
+    if G >= 3:
+        jj = np.clip(j, 1, G - 2)
+        s0, s1, s2 = sse[rows, jj - 1], sse[rows, jj], sse[rows, jj + 1]
+        den = s0 - 2.0 * s1 + s2
+        inner = (j == jj) & (den > 0)
+        step = grid[1] - grid[0]
+        delta = np.where(inner, 0.5 * (s0 - s2) / np.where(den > 0, den, 1.0), 0.0)
+        c_best = c_best + np.clip(delta, -0.5, 0.5) * step
+    return c_best, beta_all[rows, j]
 
 
 # ---------------------------------------------------------------------------------------------
