@@ -190,13 +190,11 @@ def read_curves(
     try:
         with open(path, "rb") as fh:
             head = fh.read(HEAD_BYTES)
+            reader = pick_reader(path, head, group)
+            data = head + fh.read() if reader.needs_bytes else None
     except OSError as exc:
-        raise FormatError(f"cannot open the file ({exc.strerror})", path=path) from None
-    reader = pick_reader(path, head, group)
-    data = None
-    if reader.needs_bytes:
-        with open(path, "rb") as fh:
-            data = fh.read()
+        raise FormatError(f"cannot read the file ({exc.strerror})", path=path) from None
+    if data is not None:
         sha = hashlib.sha256(data).hexdigest()
     else:
         from ..store import sha256_file

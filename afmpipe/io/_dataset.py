@@ -228,36 +228,48 @@ def curves_to_dataset(
     factor = force_factor(raw_unit.astype(str), k, s)
     force = defl * factor[:, None]
     name = relpath if relpath is not None else path
-    ds = xr.Dataset(
-        {
-            "piezo_height": (("curve", "sample"), height, dict(_SAMPLE_ATTRS["piezo_height"])),
-            "deflection_raw": (
-                ("curve", "sample"),
-                defl,
-                {"long_name": "raw deflection (unit per curve in raw_unit)", "units_variable": "raw_unit"},
-            ),
-            "force": (("curve", "sample"), force, dict(_SAMPLE_ATTRS["force"])),
-            "segment": (("curve", "sample"), seg, dict(_SAMPLE_ATTRS["segment"])),
-            "time": (("curve", "sample"), tm, dict(_SAMPLE_ATTRS["time"])),
-            "length": ("curve", lengths, {"long_name": "valid samples"}),
-            "acquired": ("curve", acquired, {"long_name": "acquisition time (UTC)"}),
-            "raw_unit": ("curve", raw_unit, {"long_name": "unit of deflection_raw"}),
-            "spring_constant": ("curve", k, {"units": "N/m", "long_name": "cantilever spring constant"}),
-            "spring_constant_source": ("curve", k_src),
-            "sensitivity": ("curve", s, {"units": "m/V", "long_name": "deflection sensitivity (InvOLS)"}),
-            "sensitivity_source": ("curve", s_src),
-            "file": ("curve", np.full(n_curve, name, dtype=object)),
-            "file_sha256": ("curve", np.full(n_curve, sha256, dtype=object)),
-            "format": ("curve", np.full(n_curve, fmt, dtype=object)),
-            "index_in_file": ("curve", index),
-            "grid_i": ("curve", grid_i),
-            "grid_j": ("curve", grid_j),
-            "grid_x": ("curve", grid_x, {"units": "m"}),
-            "grid_y": ("curve", grid_y, {"units": "m"}),
-            "metadata": ("curve", meta, {"long_name": "other header values (JSON)"}),
-        }
-    )
-    return ds
+    cs = ("curve", "sample")
+    V = xr.Variable
+    # fixed-width unicode instead of object arrays: xarray would run every object array through pandas
+    variables = {
+        "piezo_height": V(cs, height, dict(_SAMPLE_ATTRS["piezo_height"]), fastpath=True),
+        "deflection_raw": V(cs, defl, {"long_name": "raw deflection (unit per curve in raw_unit)",
+                                       "units_variable": "raw_unit"}, fastpath=True),
+        "force": V(cs, force, dict(_SAMPLE_ATTRS["force"]), fastpath=True),
+        "segment": V(cs, seg, dict(_SAMPLE_ATTRS["segment"]), fastpath=True),
+        "time": V(cs, tm, dict(_SAMPLE_ATTRS["time"]), fastpath=True),
+        "length": V("curve", lengths, {"long_name": "valid samples"}, fastpath=True),
+        "acquired": V("curve", acquired, {"long_name": "acquisition time (UTC)"}, fastpath=True),
+        "raw_unit": V("curve", raw_unit.astype(str), {"long_name": "unit of deflection_raw"}, fastpath=True),
+        "spring_constant": V("curve", k, {"units": "N/m", "long_name": "cantilever spring constant"},
+                             fastpath=True),
+        "spring_constant_source": V("curve", k_src.astype(str), fastpath=True),
+        "sensitivity": V("curve", s, {"units": "m/V", "long_name": "deflection sensitivity (InvOLS)"},
+                         fastpath=True),
+        "sensitivity_source": V("curve", s_src.astype(str), fastpath=True),
+        "file": V("curve", np.full(n_curve, name, dtype=f"U{max(len(name), 1)}"), fastpath=True),
+        "file_sha256": V("curve", np.full(n_curve, sha256, dtype="U64"), fastpath=True),
+        "format": V("curve", np.full(n_curve, fmt, dtype=f"U{max(len(fmt), 1)}"), fastpath=True),
+        "index_in_file": V("curve", index, fastpath=True),
+        "grid_i": V("curve", grid_i, fastpath=True),
+        "grid_j": V("curve", grid_j, fastpath=True),
+        "grid_x": V("curve", grid_x, {"units": "m"}, fastpath=True),
+        "grid_y": V("curve", grid_y, {"units": "m"}, fastpath=True),
+        "metadata": V("curve", meta.astype(str), {"long_name": "other header values (JSON)"}, fastpath=True),
+    }
+    return _fast_dataset(variables, {"curve": n_curve, "sample": n_sample})
+
+
+def _fast_dataset(variables: dict, dims: dict) -> xr.Dataset:
+    """A Dataset from consistent Variables without xarray's merge/validation pass (10x the cost of
+    parsing a small file). Falls back to the public constructor if the private one is gone."""
+    direct = getattr(xr.Dataset, "_construct_direct", None)
+    if direct is not None:
+        try:
+            return direct(variables, set(), dict(dims), {}, {})
+        except TypeError:
+            pass
+    return xr.Dataset(variables)
 
 
 def pad_samples(ds: xr.Dataset, n: int) -> xr.Dataset:

@@ -124,16 +124,15 @@ class _Missing(Exception):
 
 def _ibw_split(path: Path, n: int) -> np.ndarray | None:
     """Segment codes from the .ibw note's ``Indexes`` and ``Direction`` (None if absent)."""
-    from igor2 import binarywave
-
-    wave = binarywave.load(str(path))["wave"]
-    note = wave.get("note", b"")
-    note = note.decode("latin-1") if isinstance(note, bytes) else str(note)
+    # The wave note is plain text (``key:value`` lines separated by CR) stored after the data;
+    # reading the two keys from the bytes avoids parsing the whole wave a second time.
+    with open(path, "rb") as fh:
+        raw = fh.read()
     fields = {}
-    for line in re.split(r"\r\n|\r|\n", note):
-        if ":" in line:
-            k, v = line.split(":", 1)
-            fields[k.strip()] = v.strip()
+    for key in ("Indexes", "Direction"):
+        m = re.search(rb"(?:^|[\r\n])" + key.encode() + rb":([^\r\n]*)", raw)
+        if m:
+            fields[key] = m.group(1).decode("latin-1").strip()
     if "Indexes" not in fields or "Direction" not in fields:
         return None
     try:

@@ -102,7 +102,9 @@ def parse_jpk_text(path, data: bytes | None = None, group=None, *, session=None)
     in the unit its ``# units:`` entry says (N, m or V); height is ``height`` (else ``measuredHeight``).
     Several curves (``# index:`` blocks) give several curves.
     """
-    data = normalize_newlines(_bytes(path, data))
+    data = _bytes(path, data)
+    if data.count(b"\r") != data.count(b"\r\n"):
+        data = normalize_newlines(data)  # lone CRs; CRLF alone is handled as it is (stripped per line)
     # blocks: '#' header lines then numeric rows; each segment repeats the curve's header
     blocks: list[dict] = []
     hdr: dict[str, tuple[str, int]] = {}
