@@ -196,7 +196,7 @@ def _fig_fcrit(curves: xr.Dataset, law: xr.Dataset | None, path: Path) -> None:
                 color="tab:red",
                 ms=4,
                 alpha=0.7,
-                label="curves (excluded)",
+                label="curves (excluded: quality flags, RH transitions)",
             )
         pls = sorted(set(plateau[used & ok & (plateau >= 0)]))
         if pls:
@@ -406,7 +406,15 @@ def _fig_examples(fc: xr.Dataset | None, curves: xr.Dataset | None, path: Path, 
         else:
             continue
         ax.plot([zd * 1e9], [(base - fcrit) / scale], "o", color="tab:red", ms=7, label="pull-off")
-        ax.axhline(base / scale, color="0.4", ls="--", lw=1, label="free baseline")
+        slope = (
+            float(curves["baseline_slope"].values[i])
+            if "baseline_slope" in curves and np.isfinite(curves["baseline_slope"].values[i])
+            else 0.0
+        )
+        zz = np.array([np.nanmin(z[m]), np.nanmax(z[m])]) if m.any() else np.array([zd, zd])
+        ax.plot(
+            zz * 1e9, (base + slope * (zz - zd)) / scale, "--", color="0.4", lw=1, label="free baseline (fit)"
+        )
         ax.annotate(
             "",
             xy=(zd * 1e9, (base - fcrit) / scale),

@@ -172,3 +172,39 @@ def test_cli_fit_takes_session_values_from_a_manifest(store, tmp_path, capsys):
     assert "Kelvin 64.9 %" in capsys.readouterr().out  # 2.5 nm at 20 degC
     law = read_group(path, "/quasi_static/rh_law")
     assert float(law["roughness"]) == pytest.approx(2.5e-9)
+
+
+def test_end_to_end_on_a_synthetic_session(tmp_path):
+    """synth session -> ingest -> pull-off -> store -> fit_store -> report, against the generator's truth."""
+    from afmpipe.humidity import fit_store
+    from afmpipe.ingest import read_session
+    from afmpipe.pulloff import extract_pulloff
+    from afmpipe.synth import generate_session
+
+    truth = generate_session(tmp_path / "session", seed=11, n_curves=180)
+    ing = read_session(tmp_path / "session")
+    curves = extract_pulloff(ing.curves)
+    store = tmp_path / "store.nc"
+    sess = __import__("afmpipe").read_manifest(tmp_path / "session")
+    write_groups(
+        store,
+        {
+            "/quasi_static/curves": curves,
+            "/quasi_static/force_curves": ing.curves,
+            "/quasi_static/rh_log": ing.rh_log,
+            "/quasi_static/rejected": ing.rejected,
+        },
+        parameters=sess.parameters(),
+        inputs=ing.inputs,
+    )
+    res = fit_store(store, n_boot=200)  # session values from the store's provenance
+    assert res.model == "physical"
+    assert res.rh_c_ci[0] <= truth.rh_c_kelvin <= res.rh_c_ci[1]
+    assert round(res.rh_c_kelvin, 1) == round(truth.rh_c_kelvin, 1) == 69.6
+    assert abs(res.f_sat - truth.f_sat) < 3 * res.f_sat_stderr
+    assert res.excluded.get("rh_transition", 0) > 0 and res.excluded.get("saturated", 0) > 0
+    html_path = write_report(store, tmp_path / "report")
+    text = html_path.read_text(encoding="utf-8")
+    assert len(re.findall(r"data:image/png;base64,", text)) == 3
+    summary = json.loads((tmp_path / "report" / SUMMARY_NAME).read_text())
+    assert summary["headline"]["rh_c_ci_low"] <= truth.rh_c_kelvin <= summary["headline"]["rh_c_ci_high"]
