@@ -1,0 +1,396 @@
+"""Work-precision benchmark of the impact model's integrators (SPEC section 6, "Speed against error").
+
+A program that prints tables (and writes them to ``processed/``), never a timed assertion.
+
+1. **Work-precision table.** For scipy's ``RK45``, ``DOP853``, ``Radau``, ``LSODA`` (each called as a
+   user would: ``scipy.integrate.solve_ivp(method=...)`` per impact and per stage segment, through
+   :class:`SolveIvpBackend` and the model's stage chaining) and the fast batch integrator, at several
+   tolerances, over a seeded random sample of scenes of the sweep's domain: the median and maximum
+   relative error of dE_wet and of v3 against a reference solved with *another* method at rtol 1e-12
+   (DOP853 through :func:`impact.model.simulate`; Radau at 1e-12 for the DOP853 rows), and the time
+   per impact (median over repeats).
+2. **Headline.** A 10,000-impact sweep (v0 x delta x both liquids) timed as a per-impact
+   ``solve_ivp(method="RK45")`` loop at the loosest tolerance whose maximum error in the table is
+   <= 1e-6, against the fast integrator at the loosest tolerance with equal or better error, both in
+   the same run, and their ratio. Both errors are also measured on a seeded random subset of the
+   sweep itself against DOP853 at rtol 1e-12. If ``baseline_sample`` is set, the baseline loop is
+   timed on that many random impacts and extrapolated, and the output says so.
+
+Relative error: ``|x - x_ref| / |x_ref|``; where ``x_ref = 0`` (a captured sphere's v3) the error is
+``|x| / |v0|``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import statistics
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import integrate
+
+from .fast import simulate_batch
+from .model import IMPACT_KEYS
+from .scene import Scene
+from .solvers import FAILED, T_BOUND, StageSolution, take
+
+__all__ = [
+    "SolveIvpBackend",
+    "bench_scenes",
+    "headline_axes",
+    "rel_error",
+    "work_precision",
+    "headline",
+    "run_bench",
+    "add_bench_parser",
+]
+
+SCIPY_METHODS = ("RK45", "DOP853", "Radau", "LSODA")
+TOLERANCES = (1e-4, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
+TARGET_ERROR = 1e-6
+_TIE = 0.01  # "equal error": within 1 % (the batch integrator is RK45's own scheme)
+_OUTPUT = Path("processed")
+
+
+class SolveIvpBackend:
+    """A backend (the :mod:`impact.solvers` contract) that calls ``scipy.integrate.solve_ivp`` once per
+    impact: what a user writes. A crossing at exactly the stage start is not an event (the contract);
+    solve_ivp would report it, so the event value there is nudged to the side it does not fire from."""
+
+    def __init__(self, method: str) -> None:
+        self.method = method
+        self.name = f"solve_ivp:{method}"
+
+    def solve(self, fun, t0, y0, params, events, *, t_bound, rtol, atol, max_steps, history=False):
+        y0 = np.asarray(y0, dtype=float)
+        n_state, n = y0.shape
+        atol = np.asarray(atol, dtype=float)
+        t_out, y_out = np.empty(n), np.empty_like(y0)
+        status = np.empty(n, dtype=int)
+        nfev, nsteps = np.zeros(n, dtype=int), np.zeros(n, dtype=int)
+        msgs = []
+        for j in range(n):
+            pj = take(params, j, n)
+            aj = atol if atol.ndim < 2 else atol[:, j]
+            evs = [self._wrap(ev, pj, float(t0)) for ev in events]
+            sol = integrate.solve_ivp(
+                lambda t, y, pj=pj: fun(t, y, pj), (float(t0), t_bound), y0[:, j], method=self.method,
+                rtol=rtol, atol=aj, events=evs, vectorized=self.method in ("Radau", "BDF"),
+            )  # fmt: skip
+            nfev[j], nsteps[j] = sol.nfev, max(len(sol.t) - 1, 0)
+            msgs.append("" if sol.status >= 0 else str(sol.message))
+            if sol.status == 1:
+                k = min((te[0], k) for k, te in enumerate(sol.t_events) if len(te))[1]
+                t_out[j], y_out[:, j], status[j] = sol.t_events[k][0], sol.y_events[k][0], k
+            else:
+                t_out[j], y_out[:, j] = sol.t[-1], sol.y[:, -1]
+                status[j] = T_BOUND if sol.status == 0 else FAILED
+        return StageSolution(t_out, y_out, status, nfev, nsteps, None, msgs)
+
+    @staticmethod
+    def _wrap(ev, p, t0):
+        direction = getattr(ev, "direction", 0)
+
+        def g(t, y):
+            val = float(np.asarray(ev(t, y, p)).reshape(-1)[0])
+            if t == t0 and val == 0.0:
+                return float(direction or 1) * 1e-300
+            return val
+
+        g.terminal = True
+        g.direction = direction
+        return g
+
+
+def bench_scenes(n: int = 32, seed: int = 2026, n_impacts: int = 10_000) -> dict[str, np.ndarray]:
+    """A seeded random subset of ``n`` impacts of the headline sweep (impact parameters, arrays)."""
+    imp = _grid_params(headline_axes(n_impacts))
+    rng = np.random.default_rng(seed)
+    pick = np.sort(rng.choice(imp["v0"].size, size=min(n, imp["v0"].size), replace=False))
+    return {k: imp[k][pick] for k in IMPACT_KEYS}
+
+
+def headline_axes(n_impacts: int = 10_000) -> dict[str, Any]:
+    """The headline sweep's axes: v0 x delta x (M5, M50), ``n_v0 = 2 n_delta``, about ``n_impacts``."""
+    n_delta = max(1, round(math.sqrt(n_impacts / 4)))
+    n_v0 = max(1, round(n_impacts / (2 * n_delta)))
+    return {
+        "v0": np.linspace(0.2, 3.0, n_v0),
+        "delta": np.geomspace(1e-5, 2e-3, n_delta),
+        "liquid": ["M5", "M50"],
+    }
+
+
+def _grid_params(axes: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    from .sweep import _check_axes, _Grid
+
+    grid = _Grid(Scene(), _check_axes(axes))
+    return grid.block(0, grid.size)
+
+
+def rel_error(x, ref, v0) -> np.ndarray:
+    """``|x - ref| / |ref|``, or ``|x| / |v0|`` where ``ref == 0``."""
+    x, ref = np.asarray(x, float), np.asarray(ref, float)
+    den = np.where(ref != 0.0, np.abs(ref), np.abs(v0))
+    return np.abs(x - ref) / den
+
+
+def _run(method: str, imp, rtol: float):
+    if method == "batch":
+        return simulate_batch(imp, rtol=rtol)
+    if method.startswith("solve_ivp:"):
+        return simulate_batch(imp, rtol=rtol, method=SolveIvpBackend(method.split(":", 1)[1]))
+    return simulate_batch(imp, rtol=rtol, method=method)
+
+
+def _errors(res, ref) -> dict[str, float]:
+    e_de = rel_error(res.de_wet, ref.de_wet, res.v0)
+    e_v3 = rel_error(res.v3, ref.v3, res.v0)
+    same = np.asarray(res.outcome) == np.asarray(ref.outcome)
+    return {
+        "de_wet_median": float(np.median(e_de)),
+        "de_wet_max": float(np.max(e_de)),
+        "v3_median": float(np.median(e_v3)),
+        "v3_max": float(np.max(e_v3)),
+        "error": float(max(np.max(e_de), np.max(e_v3))),
+        "outcomes_equal": bool(np.all(same)),
+    }
+
+
+def _timed(fn, repeats: int) -> tuple[float, Any]:
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def work_precision(
+    n_scenes: int = 32,
+    tolerances: Sequence[float] = TOLERANCES,
+    methods: Sequence[str] = (*SCIPY_METHODS, "batch"),
+    repeats: int = 3,
+    seed: int = 2026,
+    n_impacts: int = 10_000,
+    log=print,
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The work-precision rows (one per method and tolerance) and the references' own agreement."""
+    imp = bench_scenes(n_scenes, seed, n_impacts)
+    t0 = time.perf_counter()
+    ref_dop = simulate_batch(imp, rtol=1e-12, method="DOP853")
+    ref_rad = simulate_batch(imp, rtol=1e-12, method="Radau")
+    log(f"references (DOP853 and Radau at rtol 1e-12) on {n_scenes} scenes: {time.perf_counter() - t0:.1f} s")
+    ref_info = {"reference": "DOP853 rtol 1e-12 (Radau rtol 1e-12 for the DOP853 rows)", **{
+        f"dop853_vs_radau_{k}": v for k, v in _errors(ref_dop, ref_rad).items()}}  # fmt: skip
+    rows = []
+    for method in methods:
+        name = method if method == "batch" else f"solve_ivp:{method}"
+        ref = ref_rad if method == "DOP853" else ref_dop
+        for tol in tolerances:
+            sec, res = _timed(lambda name=name, tol=tol: _run(name, imp, tol), repeats)
+            row = {"method": method, "rtol": tol, "seconds_per_impact": sec / n_scenes,
+                   "nfev_median": float(np.median(res.nfev)), **_errors(res, ref)}  # fmt: skip
+            rows.append(row)
+            log(_fmt_row(row))
+    return rows, ref_info
+
+
+_HEAD = f"{'method':<8} {'rtol':>7} {'dE_wet med':>10} {'dE_wet max':>10} {'v3 med':>9} {'v3 max':>9} "
+_HEAD += f"{'ms/impact':>10} {'nfev':>6} outcomes"
+
+
+def _fmt_row(r) -> str:
+    return (
+        f"{r['method']:<8} {r['rtol']:>7.0e} {r['de_wet_median']:>10.2e} {r['de_wet_max']:>10.2e} "
+        f"{r['v3_median']:>9.2e} {r['v3_max']:>9.2e} {1e3 * r['seconds_per_impact']:>10.3f} "
+        f"{r['nfev_median']:>6.0f} {'same' if r['outcomes_equal'] else 'DIFFER'}"
+    )
+
+
+def _pick(rows, method, target) -> dict[str, Any] | None:
+    ok = [r for r in rows if r["method"] == method and r["error"] <= target]
+    return max(ok, key=lambda r: r["rtol"]) if ok else None
+
+
+def headline(
+    rows: list[dict[str, Any]],
+    n_impacts: int = 10_000,
+    baseline_sample: int | None = None,
+    seed: int = 7,
+    log=print,
+) -> dict[str, Any]:
+    """Time the headline sweep both ways (see the module docstring); returns the JSON-ready result."""
+    base = _pick(rows, "RK45", TARGET_ERROR)
+    if base is None:
+        base = min((r for r in rows if r["method"] == "RK45"), key=lambda r: r["error"])
+    fast = _pick(rows, "batch", base["error"] * (1 + _TIE))
+    if fast is None:
+        fast = min((r for r in rows if r["method"] == "batch"), key=lambda r: r["error"])
+    axes = headline_axes(n_impacts)
+    imp = _grid_params(axes)
+    n = imp["v0"].size
+    rng = np.random.default_rng(seed)
+    # the fast integrator, the whole sweep, then the baseline loop, in the same run
+    t0 = time.perf_counter()
+    res_fast = simulate_batch({k: imp[k] for k in IMPACT_KEYS}, rtol=fast["rtol"])
+    fast_s = time.perf_counter() - t0
+    log(f"fast batch integrator, rtol {fast['rtol']:g}: {n} impacts in {fast_s:.2f} s")
+    loop_idx = np.arange(n)
+    if baseline_sample and baseline_sample < n:
+        loop_idx = np.sort(rng.choice(n, size=baseline_sample, replace=False))
+    rk = SolveIvpBackend("RK45")
+    t0 = time.perf_counter()
+    res_base = simulate_batch({k: imp[k][loop_idx] for k in IMPACT_KEYS}, rtol=base["rtol"], method=rk)
+    base_measured = time.perf_counter() - t0
+    base_s = base_measured * n / loop_idx.size
+    extrapolated = loop_idx.size < n
+    log(f"solve_ivp(RK45) loop, rtol {base['rtol']:g}: {loop_idx.size} impacts in {base_measured:.1f} s"
+        + (f" -> EXTRAPOLATED to {n} impacts: {base_s:.1f} s" if extrapolated else ""))  # fmt: skip
+    # the two runs of the full sweep agree with each other where both ran
+    pos = loop_idx
+    agree = float(np.max(rel_error(res_fast.v3[pos], res_base.v3, res_fast.v0[pos])))
+    return {
+        "speedup": base_s / fast_s,
+        "baseline_error": base["error"],
+        "fast_error": fast["error"],
+        "n_impacts": int(n),
+        "axes": {
+            "v0": [float(axes["v0"][0]), float(axes["v0"][-1]), len(axes["v0"])],
+            "delta": [float(axes["delta"][0]), float(axes["delta"][-1]), len(axes["delta"])],
+            "liquid": list(axes["liquid"]),
+        },  # fmt: skip
+        "baseline": {
+            "method": "solve_ivp(method='RK45') per impact",
+            "rtol": base["rtol"],
+            "seconds": base_s,
+            "seconds_measured": base_measured,
+            "impacts_timed": int(loop_idx.size),
+            "extrapolated": extrapolated,
+            **{k: v for k, v in base.items() if k not in ("method", "rtol")},
+        },  # fmt: skip
+        "fast": {
+            "method": "impact.fast batch (vectorised Dormand-Prince 5(4))",
+            "rtol": fast["rtol"],
+            "seconds": fast_s,
+            "impacts_timed": int(n),
+            **{k: v for k, v in fast.items() if k not in ("method", "rtol")},
+        },  # fmt: skip
+        "fast_vs_baseline_v3_max": agree,
+        "outcomes_equal_fast_vs_baseline": bool(np.all(res_fast.outcome[pos] == res_base.outcome)),
+    }
+
+
+def _plot(rows, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    for method in dict.fromkeys(r["method"] for r in rows):
+        rs = [r for r in rows if r["method"] == method]
+        err = [max(r["error"], 1e-17) for r in rs]
+        ax.loglog(err, [1e3 * r["seconds_per_impact"] for r in rs], "o-", label=method)
+        for r, e in zip(rs, err, strict=True):
+            ax.annotate(f"{r['rtol']:.0e}", (e, 1e3 * r["seconds_per_impact"]), fontsize=6)
+    ax.axvline(TARGET_ERROR, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("max relative error of dE_wet and v3 (vs. a reference at rtol 1e-12)")
+    ax.set_ylabel("time per impact [ms]")
+    ax.set_title("Work-precision of the impact integrators")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def run_bench(
+    out_dir: str | os.PathLike[str] = _OUTPUT,
+    *,
+    n_scenes: int = 32,
+    tolerances: Sequence[float] = TOLERANCES,
+    repeats: int = 3,
+    n_impacts: int = 10_000,
+    baseline_sample: int | None = None,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Run the whole benchmark, write ``impact_bench.{txt,json,png}`` to ``out_dir``, return the result."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    lines: list[str] = []
+
+    def log(s=""):
+        lines.append(s)
+        if not quiet:
+            print(s, file=sys.stderr, flush=True)
+
+    log(
+        f"work-precision on {n_scenes} random impacts of the headline sweep (v0 0.2-3 m/s, delta 10 um-2 mm,"
+        f" M5 and M50); time = median of {repeats} repeats; batch = the {n_scenes} impacts as one batch"
+    )
+    log(_HEAD)
+    rows, ref_info = work_precision(n_scenes, tolerances, repeats=repeats, n_impacts=n_impacts, log=log)
+    log(f"reference agreement DOP853 vs Radau at 1e-12: max {ref_info['dop853_vs_radau_error']:.2e}")
+    head = headline(rows, n_impacts=n_impacts, baseline_sample=baseline_sample, log=log)
+    b, f = head["baseline"], head["fast"]
+    extra = f" (EXTRAPOLATED from {b['impacts_timed']} impacts)" if b["extrapolated"] else ""
+    log(
+        f"HEADLINE {head['n_impacts']} impacts: solve_ivp(RK45) loop at rtol {b['rtol']:g} "
+        f"{b['seconds']:.1f} s{extra}"
+        f" vs fast batch at rtol {f['rtol']:g} {f['seconds']:.2f} s: speedup {head['speedup']:.0f}x; "
+        f"max relative error baseline {head['baseline_error']:.2e}, fast {head['fast_error']:.2e} "
+        f"(the table's {n_scenes} random impacts of the sweep vs a reference at rtol 1e-12)"
+    )  # fmt: skip
+    result = {**head, "table": rows, "reference": ref_info, "machine": {"cpus": os.cpu_count(),
+              "load_average": list(os.getloadavg())}}  # fmt: skip
+    (out / "impact_bench.txt").write_text("\n".join(lines) + "\n")
+    (out / "impact_bench.json").write_text(json.dumps(result, indent=2) + "\n")
+    _plot(rows, out / "impact_bench.png")
+    return result
+
+
+def _cmd_bench(args) -> int:
+    res = run_bench(
+        args.out, n_scenes=args.scenes, repeats=args.repeats, n_impacts=args.impacts,
+        baseline_sample=args.baseline_sample, quiet=args.json,
+        tolerances=TOLERANCES if not args.tolerances else [float(x) for x in args.tolerances.split(",")],
+    )  # fmt: skip
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        print((Path(args.out) / "impact_bench.txt").read_text(), end="")
+        print(f"wrote {Path(args.out) / 'impact_bench.txt'}, .json, .png")
+    return 0
+
+
+def add_bench_parser(sub) -> None:
+    """Register ``impact bench`` on the ``impact`` command's subparsers."""
+    p = sub.add_parser(
+        "bench",
+        help="work-precision table and the 10,000-impact headline (fast batch vs a solve_ivp loop)",
+        description="Work-precision of scipy's RK45, DOP853, Radau, LSODA and the fast batch integrator, "
+        "then a 10,000-impact sweep timed both ways in the same run. Writes processed/impact_bench.*",
+    )
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print the result as JSON (speedup, baseline_error, fast_error, ...)",
+    )
+    p.add_argument("--out", default=str(_OUTPUT), help="output folder (default processed/)")
+    p.add_argument(
+        "--scenes", type=int, default=32, help="impacts of the sweep in the work-precision table (32)"
+    )
+    p.add_argument("--repeats", type=int, default=3, help="timing repeats, median taken (3)")
+    p.add_argument("--impacts", type=int, default=10_000, help="impacts of the headline sweep (10000)")
+    p.add_argument("--tolerances", help="comma list of rtol (default 1e-4,1e-6,1e-7,1e-8,1e-10)")
+    p.add_argument(
+        "--baseline-sample", type=int, default=None,
+        help="time the baseline loop on this many random impacts and EXTRAPOLATE (default: all)",
+    )  # fmt: skip
+    p.set_defaults(func=_cmd_bench)
