@@ -17,6 +17,7 @@ from .errors import AfmpipeError  # noqa: E402
 from .humidity import fit_rh_law  # noqa: E402
 from .ingest import ingest_session, read_session  # noqa: E402
 from .manifest import read_manifest  # noqa: E402
+from .pulloff import extract_pulloff  # noqa: E402
 from .store import open_store, read_group, write_group, write_groups  # noqa: E402
 
 __all__ = [
@@ -30,4 +31,5 @@ __all__ = [
     "fit_rh_law",
     "read_session",
     "ingest_session",
+    "extract_pulloff",
 ]

@@ -55,6 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_fit_parser(sub)
     add_report_parser(sub)
 
+    from .pulloff_cli import add_bench_parser, add_extract_parser, add_synth_parser
+
+    add_extract_parser(sub)
+    add_synth_parser(sub)
+    add_bench_parser(sub)
+
     return parser
 
 

@@ -379,13 +379,25 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
 
     # --- coarse minimum
     km = np.where(bvalid, bmean, np.inf).argmin(1)
-    not_detached = km >= kend
+    # minimum at the end: still pulling (the contact line goes on to the end of the ramp: not
+    # detached) or no adhesion at all (a flat, drifting end: F_crit ~ 0 from the far baseline)
+    at_end = km >= kend
+    k2 = np.minimum(2, kend)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s_start = (bmean[rows, k2] - bmean[:, 0]) / (zmean[rows, k2] - zmean[:, 0])
+        ke2 = np.maximum(kend - 2, 0)
+        s_end = (bmean[rows, kend] - bmean[rows, ke2]) / (zmean[rows, kend] - zmean[rows, ke2])
+    pulling = (s_start < 0) & (s_end < 0.5 * s_start)
+    not_detached = at_end & pulling
+    flat_end = at_end & ~pulling
     quality[not_detached] |= _F["not_detached"]
 
     # --- first baseline: the far part (last 30 % of the blocks, after the minimum)
     far = bvalid & (kidx >= np.maximum(km + 2, kend - np.maximum(2, (0.3 * kend).astype(int)))[:, None])
     far_ok = far.sum(1) >= 3
     far = np.where(far_ok[:, None], far, bvalid & (kidx >= (km + 2)[:, None]))
+    far_end = bvalid & (kidx >= (kend - np.maximum(2, (0.3 * kend).astype(int)))[:, None])
+    far = np.where(flat_end[:, None], far_end, far)
     y0, sl, x0, _, _, _, sig_b = _robust_line(zmean0, bmean0, far, iterations=2)
     base_b = y0[:, None] + sl[:, None] * (zmean - x0[:, None])
     depth = base_b[rows, km] - bmean[rows, km]
@@ -408,6 +420,7 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
     # --- final baseline: every valid block after the last event (plus a gap)
     gap = 1 + (0.05 * (kend - k_last)).astype(int)
     free = bvalid & (kidx >= (k_last + 1 + gap)[:, None])
+    free = np.where(flat_end[:, None], far_end, free)
     n_free = free.sum(1)
     no_free = (n_free < 3) & ~not_detached
     quality[no_free] |= _F["no_free_baseline"]
@@ -544,6 +557,15 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
     seen = (cond & (np.abs(kidx - jb[:, None]) <= 2)).any(1)
     n_events = n_events + (sharp & ~seen)
     n_events = np.maximum(n_events, 1)
+    # no adhesion: the deepest sample against the far baseline (noise-sized, so low S/N)
+    if flat_end.any():
+        kb_f = kb[flat_end]
+        z_f = zmean[flat_end, kb_f]
+        f_crit[flat_end] = y0[flat_end] + sl[flat_end] * (z_f - x0[flat_end]) - bmin[flat_end, kb_f]
+        z_at[flat_end] = z_f
+        err[flat_end] = sigma[flat_end]
+        snr[flat_end] = f_crit[flat_end] / sigma[flat_end]
+        n_events[flat_end] = 0
     undefined = not_detached | no_free
     quality[(n_events > 1) & ~undefined] |= _F["multiple_events"]
     return {
