@@ -19,7 +19,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"impact {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
-    parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    from .bench import add_bench_parser  # issue 7: fast batch integrator, sweeps, benchmark
+    from .sweep import add_sweep_parser
+
+    add_sweep_parser(sub)
+    add_bench_parser(sub)
     return parser
 
 
