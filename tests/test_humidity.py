@@ -403,3 +403,33 @@ def test_without_plateau_ids_the_scatter_comes_from_rh_neighbours():
     assert res.rh_c_ci[0] <= RH_C_TRUE <= res.rh_c_ci[1]
     hi = data["rh"].values > 80
     assert np.median(res.sigma[hi]) > 10 * np.median(data["f_crit_err"].values[hi])
+
+
+@pytest.mark.parametrize("loss", ["linear", "soft_l1", "huber", "cauchy"])
+def test_loss_derivatives_match_finite_differences(loss):
+    from afmpipe.humidity import _rho
+
+    u = np.array([0.0, 0.3, 0.99, 1.01, 4.0, 250.0])
+    rho, d1, d2 = _rho(loss, u)
+    h = 1e-6
+    up, dn = _rho(loss, u + h), _rho(loss, np.maximum(u - h, 0.0))
+    step = (u + h) - np.maximum(u - h, 0.0)
+    np.testing.assert_allclose(d1, (up[0] - dn[0]) / step, rtol=1e-4, atol=1e-8)
+    np.testing.assert_allclose(d2, (up[1] - dn[1]) / step, rtol=1e-3, atol=1e-6)
+    assert np.all(np.isfinite(rho)) and rho[0] == 0.0 and d1[0] == 1.0
+
+
+def test_fit_is_invariant_to_force_units_and_curve_order():
+    data = generate(12)
+    base = fit_rh_law(data, roughness=RQ, diameter=D, n_boot=0)
+    scaled = data.copy()
+    scaled["f_crit"] = data["f_crit"] * 1e3
+    scaled["f_crit_err"] = data["f_crit_err"] * 1e3
+    s = fit_rh_law(scaled, roughness=RQ, diameter=D, n_boot=0)
+    assert s.model == base.model
+    assert s.rh_c_fit == pytest.approx(base.rh_c_fit, abs=1e-6)
+    assert s.values["f_sat"] == pytest.approx(1e3 * base.values["f_sat"], rel=1e-6)
+    perm = np.random.default_rng(0).permutation(data.sizes["curve"])
+    p = fit_rh_law(data.isel(curve=perm), roughness=RQ, diameter=D, n_boot=0)
+    assert p.rh_c_fit == pytest.approx(base.rh_c_fit, abs=1e-6)
+    assert p.rh_c_stderr == pytest.approx(base.rh_c_stderr, rel=1e-5)
