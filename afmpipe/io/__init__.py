@@ -25,6 +25,7 @@ import xarray as xr
 
 from ..errors import FormatError, ManifestError
 from ._dataset import RawCurve, concat_curves, curves_to_dataset, empty_curves
+from .rhlog import read_rh_log, read_rh_logs
 
 __all__ = [
     "Reader",
@@ -36,6 +37,8 @@ __all__ = [
     "curves_to_dataset",
     "concat_curves",
     "empty_curves",
+    "read_rh_log",
+    "read_rh_logs",
 ]
 
 HEAD_BYTES = 8192

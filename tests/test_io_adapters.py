@@ -1,0 +1,114 @@
+"""The afmformats adapter's fixes, the generic column reader, and the registry's choices."""
+
+from __future__ import annotations
+
+import zipfile
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from afmpipe.errors import AfmpipeError, FormatError, ManifestError, MetadataError
+from afmpipe.io import READERS, pick_reader, read_curves
+from afmpipe.io.afmformats_adapter import _check_si
+from afmpipe.io.afmtext import write_afmtext
+from afmpipe.manifest import FileGroup
+
+K = SimpleNamespace(
+    probe=SimpleNamespace(spring_constant=0.1, deflection_sensitivity=50e-9, calibration="fill")
+)
+
+
+@pytest.mark.parametrize("suffix, content", [
+    (".jpk-force", b"PK\x03\x04" + b"\x00" * 100),  # a broken zip
+    (".ibw", b"\x05\x00" + bytes(range(256)) * 4),  # a broken Igor wave
+    (".h5", b"\x89HDF\r\n\x1a\n" + b"\x00" * 300),  # a broken HDF5 file
+])
+def test_afmformats_errors_become_ours(tmp_path, suffix, content):
+    p = tmp_path / f"bad{suffix}"
+    p.write_bytes(content)
+    with pytest.raises(AfmpipeError) as e:  # never afmformats' BaseException-derived errors
+        read_curves(p, None, K)
+    assert isinstance(e.value, Exception) and str(p) in e.value.one_line()
+
+
+def test_jpk_archive_without_curves(tmp_path):
+    p = tmp_path / "empty.jpk-force"
+    with zipfile.ZipFile(p, "w") as zf:
+        zf.writestr("header.properties", "nothing=here\n")
+    with pytest.raises(FormatError):
+        read_curves(p, None, K)
+
+
+def test_si_labelled_field_in_other_units_is_refused():
+    _check_si(np.array([1e-6, 2e-6]), "height (piezo)", 1e-2, "metres", "f")
+    with pytest.raises(FormatError) as e:
+        _check_si(np.array([1500.0, 20.0]), "height (piezo)", 1e-2, "metres", "f")  # nanometres
+    assert e.value.key == "height (piezo)" and "cannot be metres" in e.value.message
+
+
+def test_missing_calibration_filled_from_the_manifest(real_data):
+    p = real_data / "afm" / "fmt-jpk-fd_single-modified_2023.jpk-force"
+    with pytest.raises(MetadataError) as e:
+        read_curves(p)
+    assert e.value.key == "probe.spring_constant"
+    ds = read_curves(p, None, K)
+    assert ds.spring_constant.values[0] == 0.1 and ds.spring_constant_source.values[0] == "manifest"
+    assert ds.sensitivity_source.values[0] == "file"  # 89.3 nm/V stays the file's
+
+
+def test_registry_picks_by_content_not_suffix(tmp_path):
+    h = np.r_[np.linspace(1e-6, 0, 20), np.linspace(0, 1e-6, 20)]
+    p = write_afmtext(tmp_path / "curve.csv", piezo_height=h, deflection=np.zeros(40),
+                      segment=np.r_[np.zeros(20, int), np.full(20, 2)], deflection_unit="nN")
+    assert pick_reader(p, p.read_bytes()[:4096]).name == "afmtext"
+    assert read_curves(p).format.values[0] == "afmtext"
+    q = tmp_path / "unknown.txt"
+    q.write_text("just some words\n")
+    with pytest.raises(FormatError) as e:
+        read_curves(q)
+    assert "format" in e.value.hint
+    with pytest.raises(ManifestError):
+        read_curves(p, FileGroup("*", format="no-such-format"))
+    assert {"afmtext", "jpk", "ibw", "jpk-text", "bruker-ascii", "afm-workshop", "chiaro", "ntmdt", "zip",
+            "columns", "afmformats-hdf5", "afmformats-tab"} <= set(READERS)
+
+
+def _columns(tmp_path, text, **group):
+    p = tmp_path / "export.csv"
+    p.write_text(text)
+    return read_curves(p, FileGroup("*", **group), K)
+
+
+def test_generic_columns(tmp_path):
+    text = ("Instrument X export\n\nZ [um];Defl (nm);Phase\n"
+            "1,0;0,0;ext\n0,5;0,0;ext\n0,0;10,0;ext\n0,5;-2,0;ret\n")
+    ds = _columns(tmp_path, text, columns={"Z [um]": "piezo_height", "Defl (nm)": "deflection",
+                                           "Phase": "segment"},
+                  options={"delimiter": ";", "decimal": ","})
+    np.testing.assert_allclose(ds.piezo_height.values[0], [1e-6, 0.5e-6, 0.0, 0.5e-6])
+    np.testing.assert_allclose(ds.force.values[0], np.array([0, 0, 10e-9, -2e-9]) * 0.1)
+    assert list(ds.segment.values[0]) == [0, 0, 0, 2] and ds.raw_unit.values[0] == "m"
+    # no segment column: split at the closest approach; Z growing toward the sample
+    ds = _columns(tmp_path, "z,f\n0,0\n5,1\n10,5\n5,-1\n0,0\n",
+                  columns={"z": "piezo_height", "f": "deflection"},
+                  options={"units": {"z": "nm", "f": "nN"}, "height_grows_toward_sample": True,
+                           "acquired": "2026-01-01T12:00:00"})
+    assert list(ds.segment.values[0]) == [0, 0, 0, 2, 2]
+    assert ds.acquired.values[0] == np.datetime64("2026-01-01T12:00:00", "ns")
+
+
+@pytest.mark.parametrize("text, group, kind, needle", [
+    ("a,b\n1,2\n", {"columns": {"x": "piezo_height", "b": "deflection"}}, FormatError, "no header row"),
+    ("a,b\n1,2\n", {"columns": {"a": "piezo_height", "b": "deflection"}}, FormatError, "no unit"),
+    ("a (nm),b (V)\n1,2\n3,x\n", {"columns": {"a (nm)": "piezo_height", "b (V)": "deflection"}},
+     FormatError, "not a number"),
+    ("a (nm),b (V)\n1,2\n", {"columns": {"a (nm)": "height_of_tip", "b (V)": "deflection"}},
+     ManifestError, "unknown"),
+    ("a (nm),b (kg)\n1,2\n", {"columns": {"a (nm)": "piezo_height", "b (kg)": "deflection"}},
+     FormatError, "kg"),
+])
+def test_generic_columns_errors(tmp_path, text, group, kind, needle):
+    with pytest.raises(kind) as e:
+        _columns(tmp_path, text, **group)
+    assert needle in e.value.one_line()
