@@ -708,6 +708,21 @@ class RHLawResult:
                 "long_name": "Kelvin-predicted critical RH, r_K = -roughness (spherical meniscus, factor 2)",
             },
         )
+        no2 = (
+            kelvin_critical_rh(
+                2.0 * self.roughness, self.surface_tension, self.molar_volume, self.temperature
+            )
+            if np.isfinite(self.roughness) and np.isfinite(self.molar_volume)
+            else np.nan
+        )
+        data["rh_c_kelvin_no_factor2"] = (
+            (),
+            no2,
+            {
+                "units": "percent",
+                "long_name": "Kelvin critical RH without the factor 2 (cylindrical meniscus), for comparison",
+            },
+        )
         data["roughness"] = ((), self.roughness, {"units": "m", "long_name": "RMS roughness (manifest)"})
         data["roughness_effective"] = (
             (),

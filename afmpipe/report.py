@@ -493,6 +493,13 @@ def _param_rows(law: xr.Dataset) -> list[tuple[str, str]]:
             )
         )
     rows.append(("critical RH, Kelvin prediction (factor 2)", _pm(_num(law, "rh_c_kelvin"), None, "percent")))
+    if np.isfinite(_num(law, "rh_c_kelvin_no_factor2")):
+        rows.append(
+            (
+                "(same roughness without the factor 2, cylindrical meniscus)",
+                _pm(_num(law, "rh_c_kelvin_no_factor2"), None, "percent"),
+            )
+        )
     rows.append(("roughness R_q (manifest)", _pm(_num(law, "roughness"), None, "m")))
     if np.isfinite(_num(law, "roughness_effective")):
         rows.append(

@@ -360,6 +360,7 @@ def test_to_dataset_has_the_spec_names_and_round_trips_through_the_store(tmp_pat
         assert name in ds, name
     assert ds["rh_c_fit"].attrs["units"] == "percent" and ds["f_sat"].attrs["units"] == "N"
     assert ds["slope"].attrs["units"] == "N/percent"
+    assert round(float(ds["rh_c_kelvin_no_factor2"]), 1) == 83.4
     assert list(ds["model_tried"].values) == ["physical", "piecewise", "null"]
     assert str(ds["model"].values) == res.model
     store = tmp_path / "s.nc"
