@@ -266,11 +266,12 @@ def _fig_fcrit(curves: xr.Dataset, law: xr.Dataset | None, path: Path) -> None:
         ax.set_xlim(0, 100)
         if log:
             pos = f[np.isfinite(f) & (f > 0)]
-            lo_y = (np.nanmin(pos) / scale) * 0.5 if pos.size else None
-            ax.set_yscale("log")
-            if lo_y:
-                ax.set_ylim(bottom=lo_y)
-            ax.set_title("log force axis")
+            if pos.size:
+                ax.set_yscale("log")
+                ax.set_ylim(bottom=(np.nanmin(pos) / scale) * 0.5)
+                ax.set_title("log force axis")
+            else:
+                ax.set_title("log force axis: no positive forces")
         else:
             ax.set_ylim(bottom=min(0.0, np.nanmin(f[np.isfinite(f)]) / scale if np.isfinite(f).any() else 0))
             ax.set_title("F_crit against RH")
@@ -584,7 +585,12 @@ def write_report(
         )
 
     figures: dict[str, str] = {}
-    if curves is not None and "f_crit" in curves and "rh" in curves:
+    if (
+        curves is not None
+        and "f_crit" in curves
+        and "rh" in curves
+        and (np.isfinite(curves["f_crit"].values) & np.isfinite(curves["rh"].values)).any()
+    ):
         _fig_fcrit(curves, law, out / "fcrit_vs_rh.png")
         figures["fcrit_vs_rh"] = "fcrit_vs_rh.png"
     if _fig_rh_log(rh_log, curves, out / "rh_log.png"):

@@ -208,3 +208,18 @@ def test_end_to_end_on_a_synthetic_session(tmp_path):
     assert len(re.findall(r"data:image/png;base64,", text)) == 3
     summary = json.loads((tmp_path / "report" / SUMMARY_NAME).read_text())
     assert summary["headline"]["rh_c_ci_low"] <= truth.rh_c_kelvin <= summary["headline"]["rh_c_ci_high"]
+
+
+def test_report_survives_degenerate_inputs(tmp_path):
+    nan = xr.Dataset(
+        {
+            "f_crit": ("curve", np.full(5, np.nan)),
+            "rh": ("curve", np.full(5, np.nan)),
+            "quality": ("curve", np.full(5, QUALITY_FLAGS["not_detached"], np.uint16)),
+        }
+    )
+    text = write_report({"curves": nan}, tmp_path / "a").read_text(encoding="utf-8")
+    assert "flagged curves (5)" in text and "data:image/png" not in text
+    neg = xr.Dataset({"f_crit": ("curve", [-1e-9, -2e-9]), "rh": ("curve", [10.0, 20.0])})
+    assert write_report({"curves": neg}, tmp_path / "b").is_file()
+    assert write_report({}, tmp_path / "c").is_file()
