@@ -1,0 +1,151 @@
+"""The synthetic session generator: a complete, readable, deterministic session with its truth."""
+
+from __future__ import annotations
+
+import json
+import re
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from afmpipe import materials
+from afmpipe.humidity import kelvin_critical_rh, physical_law, saturation_force
+from afmpipe.manifest import read_manifest
+from afmpipe.synth import KINDS, generate_session, synth_retract_curves
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO = REPO / "raw_data" / "demo_session"
+VAISALA = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d) RH= +([\d.]+) %RH T= +([\d.-]+) 'C$")
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    out = tmp_path_factory.mktemp("synth") / "session"
+    truth = generate_session(out, seed=7, n_curves=46, n_samples=200,
+                             defects={"multi": 2, "not_detached": 1, "saturated": 1, "no_retract": 1})
+    return out, truth
+
+
+def test_session_folder_is_complete_and_the_manifest_parses(small):
+    out, truth = small
+    sess = read_manifest(out)
+    assert sess.temperature == pytest.approx(293.15)
+    assert sess.probe.diameter == pytest.approx(15.52e-6)
+    assert sess.sample.roughness_rms == pytest.approx(2.98e-9)
+    assert sess.curves[0].timezone == "Asia/Shanghai" and sess.curves[0].clock_offset == -7.5
+    assert sess.rh_logs[0].timezone == "UTC" and sess.rh_logs[0].clock_offset == 42.0
+    assert len(list((out / "curves").glob("curve_*.txt"))) == truth.n_curves == 46
+    assert (out / "rh" / "vaisala.log").is_file()
+    # the truth lives beside the session and nowhere in what the pipeline reads
+    for name in ("truth.json", "truth_curves.csv"):
+        assert (out / name).is_file()
+    text = (out / "session.toml").read_text() + (out / "curves" / "curve_0001.txt").read_text()[:2000]
+    assert "f_crit" not in text and "truth" not in text.replace("the truth is in truth.json", "")
+
+
+def test_truth_law_is_the_humidity_module_law(small):
+    out, truth = small
+    water = materials.liquid("water")
+    p = json.loads((out / "truth.json").read_text())["parameters"]
+    assert p["rh_c_kelvin"] == pytest.approx(69.6, abs=0.05)
+    assert p["rh_c_kelvin"] == pytest.approx(kelvin_critical_rh(2.98e-9, 0.073, water.molar_volume, 293.15))
+    assert p["f_sat"] == pytest.approx(saturation_force(15.52e-6, 0.073)) == pytest.approx(3.56e-6, rel=2e-3)
+    f85 = truth.f_law(85.0)
+    assert 1.8e-6 < f85 < 2.5e-6  # about 2 uN at 85 % as in the paper's Fig. 3
+    assert truth.f_law(2.0) == pytest.approx(0.2e-6, rel=0.05)
+    rows = pd.read_csv(out / "truth_curves.csv")
+    law = physical_law(rows["rh"], p["f0"], p["slope"], p["f_sat"], p["roughness"], p["surface_tension"],
+                       p["molar_volume"], p["temperature"])
+    np.testing.assert_allclose(rows["f_law"], law, rtol=1e-4)
+    # curve-to-curve scatter about the law (log-normal, 5 %)
+    assert 0.02 < np.std(np.log(rows["f_crit"] / rows["f_law"])) < 0.09
+    assert set(rows["kind"]) == {"clean", "multi", "not_detached", "saturated", "no_retract"}
+
+
+def test_rh_log_is_vaisala_serial_on_the_pc_clock(small):
+    out, truth = small
+    lines = (out / "rh" / "vaisala.log").read_text().splitlines()
+    assert all(VAISALA.match(ln) for ln in lines)
+    assert len(lines) != len(set(lines))  # one duplicated record, as real logs have
+    start = datetime.strptime(truth.parameters["start_utc"], "%Y-%m-%dT%H:%M:%S").replace(tzinfo=UTC)
+    first = datetime.strptime(VAISALA.match(lines[0]).group(1), "%Y-%m-%d %H:%M:%S").replace(tzinfo=UTC)
+    # the PC (zone UTC) runs 42 s ahead of true time; its first record is at true start + 0 s
+    assert abs((first - start).total_seconds() - 42.0) < 1.0
+    rh = np.array([float(VAISALA.match(ln).group(2)) for ln in lines])
+    assert rh.min() < 3.0 and rh.max() > 84.0
+
+
+def test_curve_files_carry_calibration_and_the_instrument_clock(small):
+    out, truth = small
+    head = (out / "curves" / "curve_0001.txt").read_text().splitlines()[:10]
+    assert "# spring_constant: 40.0 N/m" in head and "# deflection_sensitivity: 50.0 nm/V" in head
+    acquired = next(h for h in head if h.startswith("# acquired:")).split(": ", 1)[1]
+    rec = truth.curves[0]
+    clock = datetime.fromisoformat(acquired)
+    true_utc = datetime.fromisoformat(rec["acquired_utc"]).replace(tzinfo=UTC)
+    # Asia/Shanghai is UTC+8 without DST; the AFM clock is 7.5 s behind
+    assert clock - true_utc.replace(tzinfo=None) == timedelta(hours=8, seconds=-7.5)
+
+
+def test_ingest_puts_curves_on_true_utc_and_the_measured_rh(small):
+    from afmpipe.ingest import read_session
+
+    out, truth = small
+    res = read_session(out)
+    ds = res.curves
+    rows = pd.DataFrame(truth.curves).set_index("file")
+    t_true = pd.to_datetime(rows.loc[ds["file"].values, "acquired_utc"]).values
+    dt = np.abs((ds["acquired"].values - t_true) / np.timedelta64(1, "ms"))
+    assert dt.max() < 1.0
+    rh_err = np.abs(ds["rh"].values - rows.loc[ds["file"].values, "rh"].values)
+    assert np.nanmedian(rh_err) < 0.3
+
+
+def test_deterministic_for_a_seed(tmp_path):
+    a = generate_session(tmp_path / "a", seed=3, n_curves=26, n_samples=120)
+    b = generate_session(tmp_path / "b", seed=3, n_curves=26, n_samples=120)
+    c = generate_session(tmp_path / "c", seed=4, n_curves=26, n_samples=120)
+    files = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
+    for rel in files:
+        assert (tmp_path / "a" / rel).read_bytes() == (tmp_path / "b" / rel).read_bytes(), rel
+    assert a.curves == b.curves
+    assert a.curves != c.curves
+
+
+def test_cli_regenerates_the_committed_demo_session_byte_for_byte(tmp_path):
+    from afmpipe.cli import main
+
+    if not DEMO.is_dir():
+        pytest.skip("raw_data/demo_session is not committed here")
+    assert main(["synth", str(tmp_path / "demo")]) == 0
+    have = sorted(p.relative_to(DEMO) for p in DEMO.rglob("*") if p.is_file())
+    made = sorted(p.relative_to(tmp_path / "demo") for p in (tmp_path / "demo").rglob("*") if p.is_file())
+    assert have == made and len(have) > 200
+    for rel in have:
+        assert (DEMO / rel).read_bytes() == (tmp_path / "demo" / rel).read_bytes(), rel
+    size = sum((DEMO / rel).stat().st_size for rel in have)
+    assert size < 5.2e6
+
+
+def test_retract_curves_shapes_and_truth():
+    rng = np.random.default_rng(0)
+    f = rng.uniform(0.2e-6, 2e-6, 50)
+    sc = synth_retract_curves(f, 512, 1e6, rng=rng)  # nearly noise-free
+    assert sc.force.shape == sc.piezo_height.shape == (50, 512)
+    assert np.all(np.diff(sc.piezo_height, axis=1) > 0)
+    # the deepest sample is within one sample step of -F_crit (baseline 0)
+    step = 40.0 * np.diff(sc.piezo_height, axis=1)[:, 0]
+    assert np.all(-sc.force.min(1) <= f + 1e-12)
+    assert np.all(-sc.force.min(1) >= f - step - 1e-10)
+    a = synth_retract_curves(f, 256, 20, tilt=0.1, kind="multi", rng=11)
+    b = synth_retract_curves(f, 256, 20, tilt=0.1, kind="multi", rng=11)
+    np.testing.assert_array_equal(a.force, b.force)
+    assert (a.n_events >= 2).all()
+    with pytest.raises(ValueError, match="unknown kinds"):
+        synth_retract_curves(1e-6, 100, 10, kind="wobbly")
+    for kind in KINDS:
+        s = synth_retract_curves(1e-6, 256, 50, kind=kind, rng=1)
+        assert np.isfinite(s.force).all()
