@@ -288,17 +288,60 @@ def pad_samples(ds: xr.Dataset, n: int) -> xr.Dataset:
 
 
 def concat_curves(parts: Sequence[xr.Dataset], attrs: Mapping[str, Any] | None = None) -> xr.Dataset:
-    """Concatenate force-curve Datasets along ``curve``, padding ``sample`` to the longest."""
+    """Concatenate force-curve Datasets along ``curve``, padding ``sample`` to the longest.
+
+    One ``np.concatenate`` per variable (``xarray.concat`` aligns and copies per part, which costs
+    seconds for thousands of files). Variables missing from a part are filled (NaN, -1, "").
+    """
     parts = [p for p in parts if p.sizes.get("curve", 0) > 0]
     if not parts:
         return empty_curves()
-    n = max(p.sizes["sample"] for p in parts)
-    parts = [pad_samples(p.drop_vars([c for c in p.coords]), n) for p in parts]
-    out = xr.concat(parts, dim="curve", data_vars="all", coords="minimal", compat="override",
-                    join="override", combine_attrs="override")
+    n = max(p.sizes.get("sample", 0) for p in parts)
+    names: list[str] = []
+    for p in parts:
+        names += [v for v in p.variables if v not in names]
+    variables = {}
+    for name in names:
+        ref = next(p.variables[name] for p in parts if name in p.variables)
+        chunks = []
+        for p in parts:
+            nc = p.sizes["curve"]
+            if name in p.variables:
+                arr = p.variables[name].values
+            else:
+                arr = _filled(ref, nc, p.sizes.get("sample", 0))
+            if "sample" in ref.dims and arr.shape[1] < n:
+                pad = np.full((nc, n - arr.shape[1]), _fill_value(arr.dtype), dtype=arr.dtype)
+                arr = np.concatenate([arr, pad], axis=1)
+            chunks.append(arr)
+        if "O" in {c.dtype.kind for c in chunks}:
+            chunks = [c.astype(object) for c in chunks]
+        data = np.concatenate(chunks, axis=0)
+        variables[name] = xr.Variable(ref.dims, data, dict(ref.attrs), fastpath=True)
+    out = _fast_dataset(variables, {"curve": sum(p.sizes["curve"] for p in parts), "sample": n})
+    out.attrs.update(dict(parts[0].attrs))
     if attrs:
         out.attrs.update(attrs)
     return out
+
+
+def _fill_value(dtype):
+    if dtype.kind == "i":
+        return SEGMENT_PADDING
+    if dtype.kind == "u":
+        return 0
+    if dtype.kind == "M":
+        return np.datetime64("NaT")
+    if dtype.kind in "UO":
+        return ""
+    if dtype.kind == "b":
+        return False
+    return np.nan
+
+
+def _filled(ref: xr.Variable, n_curve: int, n_sample: int) -> np.ndarray:
+    shape = tuple(n_curve if d == "curve" else n_sample for d in ref.dims)
+    return np.full(shape, _fill_value(ref.dtype), dtype=ref.dtype)
 
 
 def empty_curves() -> xr.Dataset:

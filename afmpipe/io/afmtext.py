@@ -231,6 +231,48 @@ def _header_end(data: bytes) -> int:
     return n
 
 
+_WORD_BYTES = ((b"approach", b"0"), (b"retract", b"2"), (b"dwell", b"1"), (b"extend", b"0"), (b"pause", b"1"))
+
+
+def _fast_block(block: bytes, names: list[str]) -> dict[str, np.ndarray] | None:
+    """The numeric block of a well-formed file in one C pass (segment words -> codes first).
+
+    Returns None (so that the careful pandas path runs and locates any problem) unless every row has
+    exactly one value per column and every segment code is 0, 1 or 2.
+    """
+    import warnings
+
+    if b"#" in block or b"\n\n" in block or b"\r" in block:
+        return None
+    for word, code in _WORD_BYTES:
+        block = block.replace(word, code)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            values = np.fromstring(block, dtype=np.float64, sep=" ")
+        except ValueError:
+            return None
+    stripped = block.rstrip()
+    n_rows = stripped.count(b"\n") + 1 if stripped else 0
+    ncol = len(names)
+    if n_rows == 0 or values.size != n_rows * ncol:
+        return None
+    table = values.reshape(n_rows, ncol)
+    seg = table[:, names.index("segment")]
+    if not np.isin(seg, (0.0, 1.0, 2.0)).all():
+        return None
+    # every row must hold exactly ncol fields (a total that matches by luck is not enough)
+    raw = np.frombuffer(stripped, dtype=np.uint8)
+    blank = (raw == 32) | (raw == 9) | (raw == 10)
+    starts = ~blank & np.concatenate(([True], blank[:-1]))
+    line_of = np.concatenate(([0], np.cumsum(raw == 10)[:-1]))
+    if not (np.bincount(line_of[starts], minlength=n_rows) == ncol).all():
+        return None
+    out = {c: np.ascontiguousarray(table[:, i]) for i, c in enumerate(names) if c != "segment"}
+    out["segment"] = seg.astype(np.int8)
+    return out
+
+
 def _bad_row(block: bytes, names: list[str], numeric: list[str], first_line: int) -> tuple[int, str]:
     """Locate the first row whose numeric fields do not parse (slow path, errors only)."""
     for i, line in enumerate(block.decode("utf-8", "replace").splitlines()):
@@ -350,17 +392,20 @@ def parse_afmtext(
     if "time" in kinds and kinds["time"][0] != "s":
         raise FormatError("time unit is not a time", path=path, line=uline, key="units")
 
-    frame = _read_block(data[hdr_end:], names, path, first_line)
-    seg_cat = frame["segment"].cat
-    lookup = np.empty(len(seg_cat.categories), dtype=np.int8)
-    for i, word in enumerate(seg_cat.categories):
-        code = SEGMENT_WORDS.get(str(word).lower())
-        if code is None:
-            line, _ = first_line, None
-            raise FormatError(f"unknown segment {str(word)[:30]!r}", path=path, line=line, key="segment",
-                              hint="segments are approach, dwell or retract")
-        lookup[i] = code
-    segment = lookup[seg_cat.codes.to_numpy()]
+    columns = _fast_block(data[hdr_end:], names)
+    if columns is None:  # the careful path: blank or comment lines, errors located by line
+        frame = _read_block(data[hdr_end:], names, path, first_line)
+        seg_cat = frame["segment"].cat
+        lookup = np.empty(len(seg_cat.categories), dtype=np.int8)
+        for i, word in enumerate(seg_cat.categories):
+            code = SEGMENT_WORDS.get(str(word).lower())
+            if code is None:
+                raise FormatError(f"unknown segment {str(word)[:30]!r}", path=path, line=first_line,
+                                  key="segment", hint="segments are approach, dwell or retract")
+            lookup[i] = code
+        columns = {c: frame[c].to_numpy(dtype=float) for c in names if c != "segment"}
+        columns["segment"] = lookup[seg_cat.codes.to_numpy()]
+    segment = columns["segment"]
 
     k = s = None
     acquired = None
@@ -384,10 +429,10 @@ def parse_afmtext(
 
     time = None
     if "time" in names:
-        time = frame["time"].to_numpy(dtype=float) * kinds["time"][1]
+        time = columns["time"] * kinds["time"][1]
     raw = RawCurve(
-        piezo_height=frame["piezo_height"].to_numpy(dtype=float) * kinds["piezo_height"][1],
-        deflection=frame["deflection"].to_numpy(dtype=float) * kinds["deflection"][1],
+        piezo_height=columns["piezo_height"] * kinds["piezo_height"][1],
+        deflection=columns["deflection"] * kinds["deflection"][1],
         segment=segment,
         raw_unit=raw_kind,
         time=time,
