@@ -177,3 +177,25 @@ def test_real_session(tmp_path, real_data):
     assert res.curves.sizes["curve"] == 5 and res.n_rejected == 2
     assert all("probe.spring_constant" in r for r in res.rejected.reason.values)
     assert (res.curves.quality.values & QUALITY_FLAGS["no_rh"]).all()  # no RH log in this session
+
+
+def test_synthetic_session_against_its_truth(tmp_path):
+    """The generator's own clocks (AFM in Shanghai, -7.5 s; logger in UTC, +42 s), its RH at each curve
+    and its plateau labels, recovered by ingest: times exactly, RH within the logger's noise."""
+    synth = pytest.importorskip("afmpipe.synth")
+    truth = synth.generate_session(tmp_path / "synth", seed=3, n_curves=40)
+    res = read_session(tmp_path / "synth", progress=False)
+    assert res.n_rejected == 0
+    by_file = {r["file"]: r for r in truth.curves}
+    c = res.curves
+    assert c.sizes["curve"] == len(truth.curves)
+    for i, name in enumerate(c.file.values):
+        t = by_file[str(name)]
+        assert c.acquired.values[i] == np.datetime64(t["acquired_utc"], "ns")
+        assert abs(c.rh.values[i] - t["rh"]) < 0.5  # sensor noise 0.1 %, 0.1 % resolution, AR(1) wander
+        assert (c.plateau.values[i] == -1) == (t["plateau"] == -1)
+        assert bool(c.quality.values[i] & QUALITY_FLAGS["rh_transition"]) == (t["plateau"] == -1)
+    # plateau ids follow the set points in time order
+    truth_ids = [by_file[str(n)]["plateau"] for n in c.file.values]
+    pairs = {(a, int(b)) for a, b in zip(truth_ids, c.plateau.values, strict=True) if a >= 0}
+    assert len(pairs) == len({a for a, _ in pairs}) == len({b for _, b in pairs})
