@@ -185,10 +185,12 @@ def work_precision(
     imp = bench_scenes(n_scenes, seed, n_impacts)
     t0 = time.perf_counter()
     ref_dop = simulate_batch(imp, rtol=1e-12, method="DOP853")
-    ref_rad = simulate_batch(imp, rtol=1e-12, method="Radau")
-    log(f"references (DOP853 and Radau at rtol 1e-12) on {n_scenes} scenes: {time.perf_counter() - t0:.1f} s")
-    ref_info = {"reference": "DOP853 rtol 1e-12 (Radau rtol 1e-12 for the DOP853 rows)", **{
-        f"dop853_vs_radau_{k}": v for k, v in _errors(ref_dop, ref_rad).items()}}  # fmt: skip
+    ref_info: dict[str, Any] = {"reference": "DOP853 rtol 1e-12 (Radau rtol 1e-12 for the DOP853 rows)"}
+    ref_rad = None
+    if "DOP853" in methods:
+        ref_rad = simulate_batch(imp, rtol=1e-12, method="Radau")
+        ref_info.update({f"dop853_vs_radau_{k}": v for k, v in _errors(ref_dop, ref_rad).items()})
+    log(f"references at rtol 1e-12 on {n_scenes} impacts: {time.perf_counter() - t0:.1f} s")
     rows = []
     for method in methods:
         name = method if method == "batch" else f"solve_ivp:{method}"
@@ -318,6 +320,7 @@ def run_bench(
     repeats: int = 3,
     n_impacts: int = 10_000,
     baseline_sample: int | None = None,
+    methods: Sequence[str] = (*SCIPY_METHODS, "batch"),
     quiet: bool = False,
 ) -> dict[str, Any]:
     """Run the whole benchmark, write ``impact_bench.{txt,json,png}`` to ``out_dir``, return the result."""
@@ -335,8 +338,11 @@ def run_bench(
         f" M5 and M50); time = median of {repeats} repeats; batch = the {n_scenes} impacts as one batch"
     )
     log(_HEAD)
-    rows, ref_info = work_precision(n_scenes, tolerances, repeats=repeats, n_impacts=n_impacts, log=log)
-    log(f"reference agreement DOP853 vs Radau at 1e-12: max {ref_info['dop853_vs_radau_error']:.2e}")
+    rows, ref_info = work_precision(
+        n_scenes, tolerances, methods=methods, repeats=repeats, n_impacts=n_impacts, log=log
+    )
+    if "dop853_vs_radau_error" in ref_info:
+        log(f"reference agreement DOP853 vs Radau at 1e-12: max {ref_info['dop853_vs_radau_error']:.2e}")
     head = headline(rows, n_impacts=n_impacts, baseline_sample=baseline_sample, log=log)
     b, f = head["baseline"], head["fast"]
     extra = f" (EXTRAPOLATED from {b['impacts_timed']} impacts)" if b["extrapolated"] else ""
