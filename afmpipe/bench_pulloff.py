@@ -12,7 +12,8 @@ Two parts, both on curves from :func:`afmpipe.synth.synth_retract_curves` with k
    a straightforward per-curve Python loop (per curve: retract mask, ``argmin``, ``np.polyfit`` of
    the far half after the minimum, baseline minus minimum -- what a user would write first).
 
-Times are the best of ``repeat`` runs. A benchmark prints a table; it asserts nothing.
+Times are the best of ``repeat`` runs (the force-map timings interleaved, best of at least 7).
+A benchmark prints a table; it asserts nothing.
 """
 
 from __future__ import annotations
@@ -113,9 +114,12 @@ def run_bench(
     z = np.concatenate([sc.piezo_height[:, ::-1], sc.piezo_height], axis=1)
     seg = np.zeros((map_curves, map_samples), dtype=np.int8)
     seg[:, half:] = 2
-    t_min = _best(lambda: force.min(axis=1), max(repeat, 5))
-    t_mean = _best(lambda: force.mean(axis=1), max(repeat, 5))
-    t_default = _best(lambda: pulloff_arrays(force, z, seg, method=DEFAULT_METHOD), max(repeat, 5))
+    # interleaved, best of several: a busy machine slows all three alike
+    t_min = t_mean = t_default = np.inf
+    for _ in range(max(repeat, 7)):
+        t_min = min(t_min, _best(lambda: force.min(axis=1), 1))
+        t_mean = min(t_mean, _best(lambda: force.mean(axis=1), 1))
+        t_default = min(t_default, _best(lambda: pulloff_arrays(force, z, seg, method=DEFAULT_METHOD), 1))
     t_methods = {
         m: _best(lambda m=m: pulloff_arrays(force, z, seg, method=m), repeat) for m in methods
     }
