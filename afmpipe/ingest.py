@@ -26,7 +26,15 @@ from .io import concat_curves, empty_curves, read_curves
 from .io.rhlog import read_rh_logs
 from .manifest import MANIFEST_NAME, FileGroup, Session, read_manifest
 
-__all__ = ["IngestResult", "read_session", "ingest_session", "session_files", "GROUPS"]
+__all__ = [
+    "IngestResult",
+    "read_session",
+    "ingest_session",
+    "session_files",
+    "stored_force_curves",
+    "store_groups",
+    "GROUPS",
+]
 
 #: Store groups written by ingest.
 GROUPS = {
@@ -192,6 +200,12 @@ def read_session(
         stored = _split_by_file(reuse)
     rejected: list[tuple[str, str, str]] = []
     warnings: list[str] = []
+    for kind, groups, files in (("curves", sess.curves, curve_files), ("rh_logs", sess.rh_logs, log_files)):
+        for i, g in enumerate(groups):
+            if not any(grp is g for _, _, grp in files):
+                warnings.append(f"{kind}[{i}].glob {g.glob!r} matches no file in {sess.root}")
+    if not sess.rh_logs:
+        warnings.append("the manifest has no [[rh_logs]]: every curve is flagged no_rh")
     inputs: dict[str, str] = {}
     reused: list[str] = []
     parts: list[xr.Dataset] = []
@@ -293,22 +307,43 @@ def ingest_session(
     StoreError
         If the store exists but cannot be read or written.
     """
-    from .store import read_group, write_groups
+    from .store import write_groups
 
     sess = session if isinstance(session, Session) else read_manifest(session)
-    store_path = Path(store_path)
-    reuse, fingerprint = None, None
-    if store_path.exists():
-        try:
-            reuse = read_group(store_path, GROUPS["force_curves"])
-            fingerprint = reuse.attrs.get("ingest_settings")
-            if fingerprint is None:
-                reuse = None
-        except StoreError as exc:
-            if "no group" not in exc.message:
-                raise
+    reuse, fingerprint = stored_force_curves(store_path)
     result = read_session(sess, strict=strict, reuse=reuse, reuse_fingerprint=fingerprint,
                           on_reject=on_reject, progress=progress)
+    write_groups(store_path, store_groups(result), parameters=sess.parameters(), inputs=result.inputs)
+    return result
+
+
+def stored_force_curves(store_path: str | Path) -> tuple[xr.Dataset | None, str | None]:
+    """The store's ``force_curves`` and the settings fingerprint they were read with, for reuse.
+
+    Returns ``(None, None)`` where there is no store, no such group, or no fingerprint.
+
+    Raises
+    ------
+    StoreError
+        If the store exists but cannot be read.
+    """
+    from .store import read_group
+
+    store_path = Path(store_path)
+    if not store_path.exists():
+        return None, None
+    try:
+        reuse = read_group(store_path, GROUPS["force_curves"])
+    except StoreError as exc:
+        if "no group" in exc.message:
+            return None, None
+        raise
+    fingerprint = reuse.attrs.get("ingest_settings")
+    return (reuse, fingerprint) if fingerprint is not None else (None, None)
+
+
+def store_groups(result: IngestResult) -> dict[str, xr.Dataset]:
+    """The store groups of an ingest (``force_curves`` compressed, ``rh_log``, ``rejected``)."""
     rejected = result.rejected
     if rejected.sizes.get("rejected", 0) == 0:
         # netCDF cannot hold an empty string variable reliably; store one placeholder-free empty dim
@@ -316,14 +351,8 @@ def ingest_session(
                                "kind": ("rejected", np.array([], dtype=str)),
                                "reason": ("rejected", np.array([], dtype=str))})
     rejected.attrs["n_rejected"] = result.n_rejected
-    write_groups(
-        store_path,
-        {
-            GROUPS["force_curves"]: _encode_curves(result.curves),
-            GROUPS["rh_log"]: result.rh_log,
-            GROUPS["rejected"]: rejected,
-        },
-        parameters=sess.parameters(),
-        inputs=result.inputs,
-    )
-    return result
+    return {
+        GROUPS["force_curves"]: _encode_curves(result.curves),
+        GROUPS["rh_log"]: result.rh_log,
+        GROUPS["rejected"]: rejected,
+    }
