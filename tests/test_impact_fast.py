@@ -128,3 +128,13 @@ def test_backend_contract_step_limit_t_bound_and_history():
     )
     assert sol.status[0] == 0  # the wall
     assert abs(sol.y[0, 0]) < 1e-12
+
+
+@pytest.mark.slow
+def test_afm_particle_on_a_water_film():
+    # SPEC hard case: the AFM colloidal probe (15.52 um) on a 100 nm water film: thousands of steps
+    s = Scene.make("water", particle="SiO2", d=15.52e-6, delta=100e-9)
+    fast = simulate_batch(s.params(), rtol=1e-8)
+    ref = simulate(s.params(), method="DOP853", rtol=1e-11)
+    assert fast.outcome[0] == ref.outcome
+    assert abs(fast.v3[0] - ref.v3) < 1e-6 * abs(fast.v0[0])
