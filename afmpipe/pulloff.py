@@ -364,9 +364,7 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
     rows = np.arange(n)
     lim = np.full(n, lr)
     # --- the one pass over the data: block means (a NaN makes its block invalid)
-    blocks = yr[:, : nb * b].reshape(n, nb, b)
-    bmean = np.einsum("ijk->ij", blocks) / b
-    bmin = blocks.min(2)  # locates a sharp pull-off that a short contact line hides in the means
+    bmean = np.einsum("ijk->ij", yr[:, : nb * b].reshape(n, nb, b)) / b
     zmean = 0.5 * (zr[:, 0 : nb * b : b] + zr[:, b - 1 : nb * b : b])  # z is smooth within a block
     bvalid = np.isfinite(bmean) & np.isfinite(zmean)
     bmean = np.where(bvalid, bmean, np.nan)
@@ -398,7 +396,7 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
     far = np.where(far_ok[:, None], far, bvalid & (kidx >= (km + 2)[:, None]))
     far_end = bvalid & (kidx >= (kend - np.maximum(2, (0.3 * kend).astype(int)))[:, None])
     far = np.where(flat_end[:, None], far_end, far)
-    y0, sl, x0, _, _, _, sig_b = _robust_line(zmean0, bmean0, far, iterations=2)
+    y0, sl, x0, _, _, _, sig_b = _robust_line(zmean0, bmean0, far, iterations=0)
     base_b = y0[:, None] + sl[:, None] * (zmean - x0[:, None])
     depth = base_b[rows, km] - bmean[rows, km]
 
@@ -432,7 +430,11 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
     dz = np.where(np.isfinite(dz), dz, 0.0)
     nt = 2  # blocks at the far end whose within-block variance gives the white noise
     k4 = np.maximum(kend - (nt - 1), 0)
-    tail, tail_ok = _gather(yr, k4 * b, nt * b, lim)
+    if (kend == nb - 1).all():  # every curve valid to its last block (force maps): a view
+        tail = yr[:, (nb - nt) * b : nb * b]
+        tail_ok = np.ones(tail.shape, dtype=bool) if bvalid.all() else np.isfinite(tail)
+    else:
+        tail, tail_ok = _gather(yr, k4 * b, nt * b, lim)
     with np.errstate(invalid="ignore", divide="ignore"):
         if tail_ok.all():
             tail = tail.reshape(n, nt, b)
@@ -458,16 +460,29 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
     # --- the anchor of the pull-off: the minimum block of the means, or the block of the deepest
     # sample when that is significantly deeper (a main rupture inside a short contact line, whose
     # remaining neck then reaches lower block means than the ruptured block)
-    kb = np.where(bvalid, bmin, np.inf).argmin(1)
-    near = np.where(bvalid & (np.abs(kidx - km[:, None]) <= 1), bmin, np.inf).min(1)
-    deeper = (kb < km - 1) & (bmin[rows, kb] < near - 3.0 * sigma)
+    h = max(2, b // 2)
+    width = 2 * b + 2 * h
+    w0 = km * b - h
+    yw, okw = _gather(yr, w0, width, lim)  # the fine window at the minimum block
+    body = yr[:, : nb * b]
+    if not bvalid.all():
+        body = np.where(np.isfinite(body), body, np.inf)
+    g_min = body.min(1)  # the deepest sample (a plain pass; its position only where needed)
+    near_pos = np.where(okw, yw, np.inf).argmin(1)
+    near = yw[rows, near_pos]
+    i_gmin = w0 + near_pos
+    look = np.flatnonzero((g_min < near - 3.0 * sigma) | flat_end)
+    if look.size:
+        i_gmin[look] = body[look].argmin(1)
+    kb = i_gmin // b
+    deeper = (kb < km - 1) & (g_min < near - 3.0 * sigma)
     ka = np.where(deeper, kb, km)
 
     # --- fine window around the jump: it lies in [ka b, (ka + 2) b)
-    h = max(2, b // 2)
     w0 = ka * b - h
-    width = 2 * b + 2 * h
-    yw, okw = _gather(yr, w0, width, lim)
+    moved = np.flatnonzero(deeper)
+    if moved.size:
+        yw[moved], okw[moved] = _gather(yr[moved], w0[moved], width, lim[moved])
     all_ok = bool(okw.all())
     wmin_pos = (yw if all_ok else np.where(okw, yw, np.inf)).argmin(1)
     ymin = yw[rows, wmin_pos]
@@ -559,9 +574,8 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
     n_events = np.maximum(n_events, 1)
     # no adhesion: the deepest sample against the far baseline (noise-sized, so low S/N)
     if flat_end.any():
-        kb_f = kb[flat_end]
-        z_f = zmean[flat_end, kb_f]
-        f_crit[flat_end] = y0[flat_end] + sl[flat_end] * (z_f - x0[flat_end]) - bmin[flat_end, kb_f]
+        z_f = zr[flat_end, i_gmin[flat_end]]
+        f_crit[flat_end] = y0[flat_end] + sl[flat_end] * (z_f - x0[flat_end]) - g_min[flat_end]
         z_at[flat_end] = z_f
         err[flat_end] = sigma[flat_end]
         snr[flat_end] = f_crit[flat_end] / sigma[flat_end]
