@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: test test-all lint venv clean
+.PHONY: demo test test-all lint venv clean
 
 venv: $(STAMP)
 
@@ -15,6 +15,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
 	@touch $(STAMP)
+
+# The main job: the committed demo session through every step into processed/.
+demo: $(STAMP)
+	$(BIN)/afmpipe run raw_data/demo_session --store processed/store.nc --report processed/report
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"

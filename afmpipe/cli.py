@@ -46,6 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("store", help="path of the store (.nc)")
     p.set_defaults(func=_cmd_info)
 
+    from .run_cli import add_run_parser
+
+    add_run_parser(sub)
     from .ingest_cli import add_ingest_parser
 
     add_ingest_parser(sub)

@@ -657,6 +657,11 @@ class RHLawResult:
                 f"  F_sat {self.f_sat * 1e6:.2f} uN ({self.f_sat_mode}); pi gamma d "
                 f"{self.f_sat_pi_gamma_d * 1e6:.2f} uN"
             )
+        else:
+            lines.append(
+                f"  F_sat: not a parameter of the {self.model} model; pi gamma d "
+                f"{self.f_sat_pi_gamma_d * 1e6:.2f} uN"
+            )
         lines.append(f"  {s['n_used']} of {s['n_curves']} curves on {s['n_levels']} RH levels")
         return "\n".join(lines)
 

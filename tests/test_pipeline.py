@@ -1,0 +1,97 @@
+"""``afmpipe run``: all quasi-static groups in one atomic write, deterministic, Dask equals serial."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from afmpipe.cli import main
+from afmpipe.pipeline import _file_chunks, extract_pulloff_chunked, run
+from afmpipe.pulloff import extract_pulloff
+from afmpipe.store import open_store, write_group
+from afmpipe.synth import generate_session
+
+GROUPS = ("force_curves", "curves", "rh_log", "rh_law", "rejected")
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    root = tmp_path_factory.mktemp("session")
+    truth = generate_session(root, seed=3, n_curves=90, n_samples=200)
+    return root, truth
+
+
+def test_run_writes_every_group_and_recovers_truth(session, tmp_path):
+    root, truth = session
+    store = tmp_path / "s.nc"
+    write_group(store, "/impact/keep", xr.Dataset({"x": ("i", np.arange(4.0))}))
+    res = run(root, store, tmp_path / "report")
+    tree = open_store(store)
+    for g in GROUPS:
+        assert g in tree["quasi_static"].children, g
+    np.testing.assert_array_equal(tree["impact/keep"]["x"].values, np.arange(4.0))  # other side kept
+    law = tree["quasi_static/rh_law"]
+    # the generator's truth, not the code's own output: the Kelvin RH_c of its roughness
+    assert float(law["rh_c_kelvin"]) == pytest.approx(truth.rh_c_kelvin, abs=0.01)
+    assert float(law["rh_c_ci_low"]) - 1.0 < truth.rh_c_kelvin < float(law["rh_c_ci_high"]) + 1.0
+    assert res.report is not None and res.report.is_file()
+    assert res.n_rejected == 0
+
+
+def test_same_inputs_same_values(session, tmp_path):
+    root, _ = session
+    a, b = tmp_path / "a.nc", tmp_path / "b.nc"
+    run(root, a, report=False)
+    run(root, b, report=False)
+    ta, tb = open_store(a), open_store(b)
+    for g in GROUPS:
+        da, db = ta[f"quasi_static/{g}"].to_dataset(), tb[f"quasi_static/{g}"].to_dataset()
+        for v in da.data_vars:
+            assert da[v].equals(db[v]), (g, v)
+
+
+def test_file_chunks_keep_files_whole(session):
+    root, _ = session
+    from afmpipe.ingest import read_session
+
+    curves = read_session(root).curves
+    chunks = _file_chunks(curves, 7)
+    assert np.array_equal(np.concatenate(chunks), np.arange(curves.sizes["curve"]))
+    files = curves["file"].values.astype(str)
+    for c1, c2 in zip(chunks, chunks[1:], strict=False):
+        assert files[c1[-1]] != files[c2[0]]
+
+
+def test_dask_extraction_equals_serial(session):
+    root, _ = session
+    from afmpipe.ingest import read_session
+
+    curves = read_session(root).curves
+    serial = extract_pulloff(curves)
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None, silence_logs=40) as cluster:
+        with distributed.Client(cluster) as client:
+            chunked = extract_pulloff_chunked(curves, scheduler=client, files_per_chunk=10)
+    for v in serial.data_vars:
+        assert serial[v].equals(chunked[v]), v
+
+
+def test_cli_run_prints_headline(session, tmp_path, capsys):
+    root, _ = session
+    code = main(["run", str(root), "--store", str(tmp_path / "s.nc"), "--no-report"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "critical RH" in out and "Kelvin" in out and "pi gamma d" in out
+
+
+def test_bad_manifest_leaves_store(tmp_path, capsys):
+    store = tmp_path / "s.nc"
+    write_group(store, "/impact/keep", xr.Dataset({"x": ("i", np.arange(4.0))}))
+    before = store.read_bytes()
+    (tmp_path / "sess").mkdir()
+    (tmp_path / "sess" / "session.toml").write_text("[session]\ntemperature = \"20 degC\"\n[probe]\n")
+    assert main(["run", str(tmp_path / "sess"), "--store", str(store)]) == 2
+    assert "probe.diameter" in capsys.readouterr().err
+    assert store.read_bytes() == before
