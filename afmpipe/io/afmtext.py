@@ -231,48 +231,6 @@ def _header_end(data: bytes) -> int:
     return n
 
 
-_WORD_BYTES = ((b"approach", b"0"), (b"retract", b"2"), (b"dwell", b"1"), (b"extend", b"0"), (b"pause", b"1"))
-
-
-def _fast_block(block: bytes, names: list[str]) -> dict[str, np.ndarray] | None:
-    """The numeric block of a well-formed file in one C pass (segment words -> codes first).
-
-    Returns None (so that the careful pandas path runs and locates any problem) unless every row has
-    exactly one value per column and every segment code is 0, 1 or 2.
-    """
-    import warnings
-
-    if b"#" in block or b"\n\n" in block or b"\r" in block:
-        return None
-    for word, code in _WORD_BYTES:
-        block = block.replace(word, code)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            values = np.fromstring(block, dtype=np.float64, sep=" ")
-        except ValueError:
-            return None
-    stripped = block.rstrip()
-    n_rows = stripped.count(b"\n") + 1 if stripped else 0
-    ncol = len(names)
-    if n_rows == 0 or values.size != n_rows * ncol:
-        return None
-    table = values.reshape(n_rows, ncol)
-    seg = table[:, names.index("segment")]
-    if not np.isin(seg, (0.0, 1.0, 2.0)).all():
-        return None
-    # every row must hold exactly ncol fields (a total that matches by luck is not enough)
-    raw = np.frombuffer(stripped, dtype=np.uint8)
-    blank = (raw == 32) | (raw == 9) | (raw == 10)
-    starts = ~blank & np.concatenate(([True], blank[:-1]))
-    line_of = np.concatenate(([0], np.cumsum(raw == 10)[:-1]))
-    if not (np.bincount(line_of[starts], minlength=n_rows) == ncol).all():
-        return None
-    out = {c: np.ascontiguousarray(table[:, i]) for i, c in enumerate(names) if c != "segment"}
-    out["segment"] = seg.astype(np.int8)
-    return out
-
-
 def _bad_row(block: bytes, names: list[str], numeric: list[str], first_line: int) -> tuple[int, str]:
     """Locate the first row whose numeric fields do not parse (slow path, errors only)."""
     for i, line in enumerate(block.decode("utf-8", "replace").splitlines()):
@@ -291,16 +249,16 @@ def _bad_row(block: bytes, names: list[str], numeric: list[str], first_line: int
     return first_line, "the numeric block cannot be parsed"
 
 
-def _read_block(block: bytes, names: list[str], path, first_line: int) -> pd.DataFrame:
+def _read_block(block: bytes, names: list[str], path, first_line: int) -> dict[str, np.ndarray]:
+    """The numeric block -> one float array per column and segment codes (pandas' C parser).
+
+    dtypes are inferred (cheaper than imposing them); a column that is not numeric, a short row or a
+    long row is then located by line (slow path, errors only).
+    """
     numeric = [c for c in names if c != "segment"]
-    dtype: dict[str, Any] = {c: np.float64 for c in numeric}
-    if "segment" in names:
-        dtype["segment"] = "category"
     try:
-        frame = pd.read_csv(
-            io.BytesIO(block), sep=r"\s+", header=None, names=names, dtype=dtype,
-            comment="#", engine="c", skip_blank_lines=True,
-        )
+        frame = pd.read_csv(io.BytesIO(block), sep=r"\s+", header=None, names=names, comment="#",
+                            engine="c", skip_blank_lines=True)
     except UnicodeDecodeError as exc:
         line = first_line + block.count(b"\n", 0, exc.start)
         raise FormatError("not UTF-8 text", path=path, line=line, hint="re-export the file as text") from None
@@ -311,12 +269,27 @@ def _read_block(block: bytes, names: list[str], path, first_line: int) -> pd.Dat
     if len(frame) == 0:
         raise FormatError("no data rows after the header", path=path, line=first_line,
                           hint="the file is truncated; re-export it")
-    # a short row is padded with NaN by pandas: find it
-    if frame[names[-1]].isna().any():
-        i = int(np.flatnonzero(frame[names[-1]].isna().to_numpy())[0])
+    out: dict[str, np.ndarray] = {}
+    for c in numeric:
+        col = frame[c]
+        if col.dtype.kind not in "fiu":
+            line, what = _bad_row(block, names, numeric, first_line)
+            raise FormatError(what, path=path, line=line)
+        out[c] = col.to_numpy(dtype=np.float64)
+    codes, words = pd.factorize(frame["segment"])
+    if (codes < 0).any():  # a short row: pandas filled the segment with NaN
         line, what = _bad_row(block, names, numeric, first_line)
-        raise FormatError(what if what else f"row {i + 1} is incomplete", path=path, line=line)
-    return frame
+        raise FormatError(what, path=path, line=line)
+    lookup = np.empty(len(words), dtype=np.int8)
+    for i, word in enumerate(words):
+        code = SEGMENT_WORDS.get(str(word).lower())
+        if code is None:
+            row = int(np.flatnonzero(codes == i)[0])
+            raise FormatError(f"unknown segment {str(word)[:30]!r} in data row {row + 1}", path=path,
+                              key="segment", hint="segments are approach, dwell or retract")
+        lookup[i] = code
+    out["segment"] = lookup[codes]
+    return out
 
 
 @guard
@@ -392,19 +365,7 @@ def parse_afmtext(
     if "time" in kinds and kinds["time"][0] != "s":
         raise FormatError("time unit is not a time", path=path, line=uline, key="units")
 
-    columns = _fast_block(data[hdr_end:], names)
-    if columns is None:  # the careful path: blank or comment lines, errors located by line
-        frame = _read_block(data[hdr_end:], names, path, first_line)
-        seg_cat = frame["segment"].cat
-        lookup = np.empty(len(seg_cat.categories), dtype=np.int8)
-        for i, word in enumerate(seg_cat.categories):
-            code = SEGMENT_WORDS.get(str(word).lower())
-            if code is None:
-                raise FormatError(f"unknown segment {str(word)[:30]!r}", path=path, line=first_line,
-                                  key="segment", hint="segments are approach, dwell or retract")
-            lookup[i] = code
-        columns = {c: frame[c].to_numpy(dtype=float) for c in names if c != "segment"}
-        columns["segment"] = lookup[seg_cat.codes.to_numpy()]
+    columns = _read_block(data[hdr_end:], names, path, first_line)
     segment = columns["segment"]
 
     k = s = None
