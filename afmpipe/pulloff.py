@@ -422,7 +422,7 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
     n_free = free.sum(1)
     no_free = (n_free < 3) & ~not_detached
     quality[no_free] |= _F["no_free_baseline"]
-    y0, sl, x0, swf, sxx, sig_b, _ = _robust_line(zmean0, bmean0, free, iterations=2, start=(y0, sl, x0))
+    y0, sl, x0, swf, sxx, sig_b, _ = _robust_line(zmean0, bmean0, free, iterations=1, start=(y0, sl, x0))
 
     # --- noise: within-block variance of the last 4 valid blocks (tilt removed) + block-mean excess
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -508,7 +508,7 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
         tstat = after - before
         # the main rupture starts from the deepest attached level: later, shallower steps
         # (further events) are not candidates even when they are larger
-        bmin_ = np.where(np.isfinite(before), before, np.inf).min(1)
+        bmin_ = (before if all_ok else np.where(np.isfinite(before), before, np.inf)).min(1)
         tol = 0.25 * np.abs(depth) + 3.0 * sig_b * np.sqrt(b / h)
         tstat = np.where(before <= (bmin_ + tol)[:, None], tstat, -np.inf)
     if not all_ok:
@@ -517,20 +517,20 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
     j = pos[jpos]
     jump = tstat[rows, jpos]
 
-    # line through the b attached samples before the jump (j inclusive), half a step past z_j
+    # line through the b attached samples before the jump (j inclusive), half a step past z_j;
+    # fitted against the sample index (the ramp is even over b samples), evaluated at index + 1/2
     m = b
     ja = w0 + j  # in retract coordinates
     ly, lok = _gather(yr, ja - m + 1, m, lim)
-    lz, lokz = _gather(zr, ja - m + 1, m, lim)
-    lok &= lokz
     ly = np.where(lok, ly, 0.0)
-    lz = np.where(lok, lz, 0.0)
-    zj = lz[:, -1]
-    zj1 = zr[rows, np.minimum(ja + 1, lr - 1)]
+    u = np.broadcast_to(np.arange(m, dtype=float), (n, m))
+    ly0, lsl, lx0, lsw, lsxx = _wls(u, ly, lok.astype(float))
+    u_star = m - 0.5
+    f_line = ly0 + lsl * (u_star - lx0)
+    zj = zr[rows, np.clip(ja, 0, lr - 1)]
+    zj1 = zr[rows, np.clip(ja + 1, 0, lr - 1)]
     dstep = np.where(np.isfinite(zj1) & (ja + 1 < lr), zj1 - zj, dz)
     z_star = zj + 0.5 * dstep
-    ly0, lsl, lx0, lsw, lsxx = _wls(lz, ly, lok.astype(float))
-    f_line = ly0 + lsl * (z_star - lx0)
 
     base_star = y0 + sl * (z_star - x0)
     depth_fine = base_star - f_line
@@ -552,8 +552,8 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
             z_at = np.where(sharp, z_star, z_smooth)
             var_line = np.where(
                 sharp,
-                var_w * (1.0 / np.maximum(lsw, 1) + (z_star - lx0) ** 2 / np.where(lsxx > 0, lsxx, np.inf))
-                + (lsl * dstep) ** 2 / 12.0,
+                var_w * (1.0 / np.maximum(lsw, 1) + (u_star - lx0) ** 2 / np.where(lsxx > 0, lsxx, np.inf))
+                + lsl**2 / 12.0,
                 var_w * 3.0 / (4 * h + 1),
             )
         else:  # "min": the raw minimum sample near the pull-off
