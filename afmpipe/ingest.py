@@ -286,6 +286,47 @@ def _encode_curves(ds: xr.Dataset) -> xr.Dataset:
     return ds
 
 
+def stored_force_curves(store_path: str | Path) -> tuple[xr.Dataset | None, str | None]:
+    """The store's ``force_curves`` and the settings fingerprint they were read with, for reuse.
+
+    Returns ``(None, None)`` when there is no store, no such group, or the group predates fingerprints.
+
+    Raises
+    ------
+    StoreError
+        If the store exists but cannot be read.
+    """
+    from .store import read_group
+
+    store_path = Path(store_path)
+    if not store_path.exists():
+        return None, None
+    try:
+        reuse = read_group(store_path, GROUPS["force_curves"])
+    except StoreError as exc:
+        if "no group" in exc.message:
+            return None, None
+        raise
+    fingerprint = reuse.attrs.get("ingest_settings")
+    return (reuse, fingerprint) if fingerprint is not None else (None, None)
+
+
+def store_groups(result: IngestResult) -> dict[str, xr.Dataset]:
+    """The ingest's three store groups (force curves compressed), ready for ``write_groups``."""
+    rejected = result.rejected
+    if rejected.sizes.get("rejected", 0) == 0:
+        rejected = xr.Dataset({"file": ("rejected", np.array([], dtype=str)),
+                               "kind": ("rejected", np.array([], dtype=str)),
+                               "reason": ("rejected", np.array([], dtype=str))})
+    rejected = rejected.copy()
+    rejected.attrs["n_rejected"] = result.n_rejected
+    return {
+        GROUPS["force_curves"]: _encode_curves(result.curves),
+        GROUPS["rh_log"]: result.rh_log,
+        GROUPS["rejected"]: rejected,
+    }
+
+
 def ingest_session(
     session: str | Path | Session,
     store_path: str | Path,
@@ -315,44 +356,3 @@ def ingest_session(
                           on_reject=on_reject, progress=progress)
     write_groups(store_path, store_groups(result), parameters=sess.parameters(), inputs=result.inputs)
     return result
-
-
-def stored_force_curves(store_path: str | Path) -> tuple[xr.Dataset | None, str | None]:
-    """The store's ``force_curves`` and the settings fingerprint they were read with, for reuse.
-
-    Returns ``(None, None)`` where there is no store, no such group, or no fingerprint.
-
-    Raises
-    ------
-    StoreError
-        If the store exists but cannot be read.
-    """
-    from .store import read_group
-
-    store_path = Path(store_path)
-    if not store_path.exists():
-        return None, None
-    try:
-        reuse = read_group(store_path, GROUPS["force_curves"])
-    except StoreError as exc:
-        if "no group" in exc.message:
-            return None, None
-        raise
-    fingerprint = reuse.attrs.get("ingest_settings")
-    return (reuse, fingerprint) if fingerprint is not None else (None, None)
-
-
-def store_groups(result: IngestResult) -> dict[str, xr.Dataset]:
-    """The store groups of an ingest (``force_curves`` compressed, ``rh_log``, ``rejected``)."""
-    rejected = result.rejected
-    if rejected.sizes.get("rejected", 0) == 0:
-        # netCDF cannot hold an empty string variable reliably; store one placeholder-free empty dim
-        rejected = xr.Dataset({"file": ("rejected", np.array([], dtype=str)),
-                               "kind": ("rejected", np.array([], dtype=str)),
-                               "reason": ("rejected", np.array([], dtype=str))})
-    rejected.attrs["n_rejected"] = result.n_rejected
-    return {
-        GROUPS["force_curves"]: _encode_curves(result.curves),
-        GROUPS["rh_log"]: result.rh_log,
-        GROUPS["rejected"]: rejected,
-    }
