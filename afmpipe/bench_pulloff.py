@@ -114,12 +114,17 @@ def run_bench(
     z = np.concatenate([sc.piezo_height[:, ::-1], sc.piezo_height], axis=1)
     seg = np.zeros((map_curves, map_samples), dtype=np.int8)
     seg[:, half:] = 2
-    # interleaved, best of several: a busy machine slows all three alike
-    t_min = t_mean = t_default = np.inf
+    # interleaved, best of several: a busy machine slows all three alike; CPU time beside wall time
+    t_min = t_mean = t_default = c_min = c_default = np.inf
     for _ in range(max(repeat, 7)):
+        c0 = time.process_time()
         t_min = min(t_min, _best(lambda: force.min(axis=1), 1))
+        c1 = time.process_time()
         t_mean = min(t_mean, _best(lambda: force.mean(axis=1), 1))
+        c2 = time.process_time()
         t_default = min(t_default, _best(lambda: pulloff_arrays(force, z, seg, method=DEFAULT_METHOD), 1))
+        c3 = time.process_time()
+        c_min, c_default = min(c_min, c1 - c0), min(c_default, c3 - c2)
     t_methods = {
         m: _best(lambda m=m: pulloff_arrays(force, z, seg, method=m), repeat) for m in methods
     }
@@ -142,6 +147,7 @@ def run_bench(
         "loop_timed_on": n_loop,
         "ratio_to_numpy_pass": t_default / t_min,
         "ratio_to_numpy_mean": t_default / t_mean,
+        "ratio_to_numpy_pass_cpu_time": c_default / c_min,
         "ratio_to_loop": t_default / t_loop,
         "speedup_over_loop": t_loop / t_default,
         "median_rel_error_default": float(np.nanmedian(rel)),
@@ -182,7 +188,8 @@ def format_table(result: dict[str, Any]) -> str:
         f"  one NumPy pass ({fm['numpy_pass']}): {1e3 * fm['t_numpy_pass_s']:.1f} ms"
         f"   (force.mean(axis=1): {1e3 * fm['t_numpy_mean_s']:.1f} ms)",
         f"  default method '{fm['default_method']}': {1e3 * fm['t_default_s']:.1f} ms"
-        f" = {fm['ratio_to_numpy_pass']:.1f} x the NumPy pass ({fm['ratio_to_numpy_mean']:.1f} x the mean)",
+        f" = {fm['ratio_to_numpy_pass']:.1f} x the NumPy pass ({fm['ratio_to_numpy_mean']:.1f} x the mean;"
+        f" CPU time {fm['ratio_to_numpy_pass_cpu_time']:.1f} x)",
     ]
     for m, t in fm["t_methods_s"].items():
         lines.append(f"  method '{m}': {1e3 * t:.1f} ms")

@@ -139,6 +139,6 @@ def add_bench_parser(sub) -> argparse.ArgumentParser:
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench_pulloff import main
 
-    kwargs = {"n_curves": 200, "map_curves": 2000, "repeat": 1} if args.quick else {}
+    kwargs = {"n_curves": 100, "map_curves": 1000, "repeat": 1, "snrs": (3, 10, 1000)} if args.quick else {}
     main(json_out=args.json, out_dir=args.out, **kwargs)
     return 0

@@ -292,3 +292,18 @@ def test_demo_generation_is_small_enough_to_commit(tmp_path):
     truth = generate_session(tmp_path / "s", seed=1, n_curves=30, n_samples=360)
     size = sum(p.stat().st_size for p in (tmp_path / "s").rglob("*") if p.is_file())
     assert size / truth.n_curves < 21_000  # bytes per curve: 240 curves stay under 5 MB
+
+
+def test_bench_pulloff_quick_json(tmp_path, capsys):
+    import json
+
+    from afmpipe.cli import main
+
+    assert main(["bench", "pulloff", "--quick", "--json", "--out", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert np.isfinite(out["ratio_to_numpy_pass"]) and out["ratio_to_numpy_pass"] > 0
+    assert out["force_map"]["numpy_pass"] == "force.min(axis=1)"
+    rows = out["accuracy"]
+    assert {r["method"] for r in rows} == set(METHODS) and {r["snr"] for r in rows} == {3.0, 10.0, 1000.0}
+    assert {r["shape"] for r in rows} == {"clean", "tilt+drift", "multi"}
+    assert (tmp_path / "bench_pulloff.json").is_file() and (tmp_path / "bench_pulloff.txt").is_file()
