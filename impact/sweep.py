@@ -315,15 +315,30 @@ def sweep(
         try:
             from distributed import as_completed
 
+            # a bounded window of blocks in flight: inputs are made only when a block is submitted
+            n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+            window = max(2, 3 * n_workers)
+            todo = iter(bounds)
             futures = {}
-            for a, b in bounds:
-                fut = client.submit(solve_block, grid.block(a, b), pure=False, **kw)
-                futures[fut] = (a, b)
-            for fut in as_completed(futures):
+
+            def submit_next() -> None:
+                nxt = next(todo, None)
+                if nxt is not None:
+                    fut = client.submit(solve_block, grid.block(*nxt), pure=False, **kw)
+                    futures[fut] = nxt
+
+            for _ in range(window):
+                submit_next()
+            pending = as_completed(list(futures))
+            for fut in pending:
                 a, b = futures.pop(fut)
                 _put(out, a, b, fut.result())
                 bar(b - a)
                 fut.release()
+                before = set(futures)
+                submit_next()
+                for new in set(futures) - before:
+                    pending.add(new)
         finally:
             for c in closers:
                 c.close()
