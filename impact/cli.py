@@ -1,14 +1,101 @@
-"""The ``impact`` command: parse, call the API, print."""
+"""The ``impact`` command: parse, call the API, print.
+
+``impact simulate`` runs one impact (SPEC section 6). Every scene parameter is an option taking an SI
+number or a quantity with its unit (``--delta "0.5 mm"``, ``--mu "48 mPa*s"``, ``--beta1 "120 deg"``);
+``--json`` prints the result in SI (m/s, J), velocities signed with downward negative. Exit code 0
+for a physical outcome (rebound, captured, stalled), 1 when the solve hit its step or time bound or
+failed, 2 for an error in the input.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 
 from afmpipe.cli import run_cli
+from afmpipe.errors import AfmpipeError
+from afmpipe.units import to_si
 
 from . import __version__
+
+#: option -> (Scene.make keyword, SI unit, help)
+SCENE_OPTIONS: dict[str, tuple[str, str, str]] = {
+    "--v0": ("v0", "m/s", "impact speed at first touch of the film (default 1 m/s)"),
+    "--delta": ("delta", "m", "film thickness (default 0.5 mm; 0 = dry wall)"),
+    "--d": ("d", "m", "particle diameter (default 5.5 mm)"),
+    "--rho-s": ("rho_s", "kg/m^3", "particle density (default: the particle material's)"),
+    "--rho-f": ("rho_f", "kg/m^3", "liquid density (default: the liquid's)"),
+    "--gamma": ("gamma", "N/m", "surface tension (default: the liquid's)"),
+    "--mu": ("mu", "Pa*s", "dynamic viscosity (default: the liquid's)"),
+    "--e-dry": ("e_dry", "", "dry coefficient of restitution (default 0.985)"),
+    "--h-r": ("h_r", "m", "roughness regularising contact (default 5 um)"),
+    "--beta1": ("beta1", "rad", "stage I immersion angle (default 120 deg)"),
+    "--theta1": ("theta1", "rad", "stage I contact angle (default 111 deg)"),
+    "--beta3": ("beta3", "rad", "stage III immersion angle (default 80 deg)"),
+    "--theta3": ("theta3", "rad", "stage III contact angle (default 10 deg)"),
+    "--V-b": ("V_b", "m^3", "liquid bridge volume (default d^3/16)"),
+    "--d-rup": ("d_rup", "m", "rupture distance of the budget model, Eq. 7 (default 2 d)"),
+    "--g": ("g", "m/s^2", "gravity (default standard gravity)"),
+}
+
+JSON_KEYS = (
+    "v1", "v2", "v3", "de_wet", "de_wet_paper", "de_dissipated", "de_budget", "e_wet", "stokes",
+    "outcome", "terms", "nfev",
+)  # fmt: skip
+
+
+def _scene_from_args(args: argparse.Namespace):
+    from .scene import Scene
+
+    kwargs = {}
+    for opt, (key, unit, _help) in SCENE_OPTIONS.items():
+        raw = getattr(args, opt.lstrip("-").replace("-", "_"))
+        if raw is not None:
+            kwargs[key] = to_si(raw, unit, key=opt, require_unit=False, error=AfmpipeError)
+    if "v0" in kwargs:
+        kwargs["v0"] = abs(kwargs["v0"])
+    return Scene.make(args.liquid, args.particle, bridge_geometry=args.bridge_geometry, **kwargs)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .scene import solve
+    from .solvers import BACKENDS
+
+    if args.method not in BACKENDS:
+        raise AfmpipeError(
+            f"unknown method {args.method!r}", key="--method", hint=f"use one of {', '.join(BACKENDS)}"
+        )
+    scene = _scene_from_args(args)
+    res = solve(scene, args.tol, method=args.method, rtol=args.rtol, max_steps=args.max_steps)
+    out = res.to_dict()
+    if args.json:
+        ordered = {k: out[k] for k in JSON_KEYS}
+        ordered.update({k: v for k, v in out.items() if k not in ordered})
+        print(json.dumps(ordered, indent=2))
+        return _exit(res)
+    e0 = res.e0
+    print(f"scene    : {scene.liquid.name}, d = {scene.d * 1e3:g} mm, delta = {scene.delta * 1e3:g} mm, "
+          f"v0 = {scene.v0:g} m/s, St = {res.stokes:.4g}")  # fmt: skip
+    print(f"model    : {res.model} ({res.reason})")
+    print(f"outcome  : {res.outcome}")
+    print(f"v1 v2 v3 : {res.v1:+.6g}  {res.v2:+.6g}  {res.v3:+.6g} m/s   e_wet = {res.e_wet:.6g}")
+    for name in ("de_wet", "de_wet_paper", "de_dissipated", "de_budget"):
+        val = out[name]
+        print(f"{name:13s}: {val * 1e6:10.5g} uJ  ({val / e0:.4g} E0)" if val is not None else f"{name}: -")
+    if res.model != "budget":
+        print("works    : " + ", ".join(f"{k} {v * 1e6:.4g} uJ" for k, v in res.works.items() if v))
+        closure = res.closure / e0
+        print(f"closure  : {closure:.2g} E0, nfev = {res.nfev}, method = {res.method}, rtol = {res.rtol:g}")
+    if res.detail is not None and res.detail.message:
+        print(f"note     : {res.detail.message}")
+    return _exit(res)
+
+
+def _exit(res) -> int:
+    """0 for a physical outcome; 1 when the solve stopped at its step or time bound, or failed."""
+    return 0 if res.outcome in ("rebound", "captured", "stalled") else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,6 +107,29 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"impact {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser(
+        "simulate",
+        help="one impact: velocities, wet losses, works, outcome",
+        description="Simulate one impact (paper sections 3-4). Quantities: SI numbers or strings with units.",
+    )
+    p.add_argument("--liquid", default="M5", help="liquid name (M5, M50, water; default M5)")
+    p.add_argument("--particle", default="glass bead", help="particle material (default 'glass bead')")
+    for opt, (_key, unit, text) in SCENE_OPTIONS.items():
+        p.add_argument(opt, metavar="Q", help=f"{text} [{unit or '1'}]")
+    p.add_argument("--bridge-geometry", default="sphere-sphere", choices=("sphere-sphere", "sphere-plate"))
+    p.add_argument(
+        "--tol", type=float, default=None, help="accepted error as a fraction of E0 (default: full model)"
+    )
+    p.add_argument(
+        "--method", default="RK45", help="integrator: RK45, DOP853, Radau, BDF, LSODA (default RK45)"
+    )
+    p.add_argument("--rtol", type=float, default=None, help="integrator rtol (default from --tol, else 1e-8)")
+    p.add_argument(
+        "--max-steps", type=int, default=200_000, help="bound on integrator steps (default 200000)"
+    )
+    p.add_argument("--json", action="store_true", help="print the result as JSON (SI units)")
+    p.set_defaults(func=_cmd_simulate)
 
     from .bench import add_bench_parser  # issue 7: fast batch integrator, sweeps, benchmark
     from .sweep import add_sweep_parser

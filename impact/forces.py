@@ -111,14 +111,24 @@ def buoyancy(h, v, r, rho_f, beta, g):
     return rho_f * cap_volume(r, beta) * g + 0.0 * (h + v)
 
 
-def surface_tension(h, v, r, gamma, beta, theta):
+def _direction(v, motion):
+    """``v/|v|``: the stage's direction of motion ``motion`` (+1 or -1) where one is given, else
+    ``np.sign(v)`` (0 at rest)."""
+    motion = np.asarray(motion, dtype=float)
+    return np.where(motion != 0.0, np.sign(motion), np.sign(v))
+
+
+def surface_tension(h, v, r, gamma, beta, theta, motion=0.0):
     """Meniscus force while penetrating, ``F_s = -2 pi gamma r sin(beta) sin(phi) v/|v|`` [N].
 
     ``phi = beta + theta - pi`` (paper section 3, after its ref. [12]); gamma restored (SPEC misprint
-    table). ``v/|v|`` is ``np.sign(v)``: zero at rest, where :mod:`impact.model` decides a stall.
+    table). ``v/|v|`` is the stage's direction of motion ``motion`` (-1 in stage I, set by
+    :mod:`impact.model`), so that the law stays smooth where the stage ends at ``v = 0`` (a stall:
+    a discontinuity there would make an explicit integrator creep towards ``v = 0`` in ever smaller
+    steps); ``motion = 0`` means ``np.sign(v)``.
     """
     phi = beta + theta - np.pi
-    return -2.0 * np.pi * gamma * r * np.sin(beta) * np.sin(phi) * np.sign(v) + 0.0 * h
+    return -2.0 * np.pi * gamma * r * np.sin(beta) * np.sin(phi) * _direction(v, motion) + 0.0 * h
 
 
 def drag_coefficient(v, d, rho_f, mu):
@@ -157,13 +167,15 @@ def lubrication(h, v, r, mu, h_r):
     return -6.0 * np.pi * mu * r**2 * v / _gap(h, h_r)
 
 
-def bridge(h, v, r, gamma, theta, h_r, V_b, geometry):
+def bridge(h, v, r, gamma, theta, h_r, V_b, geometry, motion=0.0):
     """Liquid-bridge force in stage III (paper Eq. 3) [N].
 
     ``F_c = -k 2 pi gamma r cos(theta) (1 - 1/sqrt(1 + 2 V_b / (k pi r s^2))) v/|v|``, ``s = h + h_r``,
     with ``k = 1`` the paper's equal-sphere form (Pitois et al. 2000) and ``k = 2`` the sphere-plate form
     ``4 pi gamma r cos(theta) (1 - 1/sqrt(1 + V_b/(pi r s^2)))`` (Derjaguin: a plate is a sphere of twice
     the radius). ``geometry`` is that ``k`` (an array, so it broadcasts like any parameter).
+    ``v/|v|`` is the stage's direction of motion ``motion`` (+1 in stage III), as in
+    :func:`surface_tension`.
 
     Written with ``x = s / L``, ``L = sqrt(2 V_b / (k pi r))``, as ``1 - x/sqrt(1+x^2) =
     1 / ((sqrt(1+x^2) + x) sqrt(1+x^2))``: no cancellation at large gaps, zero for ``V_b = 0``.
@@ -174,7 +186,7 @@ def bridge(h, v, r, gamma, theta, h_r, V_b, geometry):
     x = s / np.maximum(length, TINY)
     root = np.sqrt(1.0 + np.minimum(x, 1e150) ** 2)
     shape = 1.0 / ((root + np.minimum(x, 1e150)) * root)
-    return -k * 2.0 * np.pi * gamma * r * np.cos(theta) * shape * np.sign(v)
+    return -k * 2.0 * np.pi * gamma * r * np.cos(theta) * shape * _direction(v, motion)
 
 
 def film_reynolds(h, v, r, rho_f, mu):
@@ -254,10 +266,20 @@ FORCES: dict[str, ForceTerm] = {
     "gravity": ForceTerm("gravity", gravity, ("r", "rho_s", "g"), True, "always", "Eq. 1, F_g"),
     "buoyancy": ForceTerm("buoyancy", buoyancy, ("r", "rho_f", "beta", "g"), True, "inertial", "Eq. 1, F_b"),
     "surface_tension": ForceTerm(
-        "surface_tension", surface_tension, ("r", "gamma", "beta", "theta"), False, "stage1", "Eq. 1, F_s"
+        "surface_tension",
+        surface_tension,
+        ("r", "gamma", "beta", "theta", "motion"),
+        False,
+        "stage1",
+        "Eq. 1, F_s",
     ),
     "bridge": ForceTerm(
-        "bridge", bridge, ("r", "gamma", "theta", "h_r", "V_b", "geometry"), False, "stage3", "Eq. 3, F_c"
+        "bridge",
+        bridge,
+        ("r", "gamma", "theta", "h_r", "V_b", "geometry", "motion"),
+        False,
+        "stage3",
+        "Eq. 3, F_c",
     ),
     "drag": ForceTerm("drag", drag, ("r", "rho_f", "mu", "beta"), False, "inertial", "Eq. 1-2, F_d"),
     "lubrication": ForceTerm("lubrication", lubrication, ("r", "mu", "h_r"), False, "lubrication", "F_l"),

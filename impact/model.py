@@ -18,6 +18,8 @@ Stage parameters
 :func:`stage_params` turns the *impact parameters* (a mapping of floats or ``(N,)`` arrays, see
 :data:`IMPACT_KEYS`; :meth:`impact.scene.Scene.params` builds it) into the mapping the right-hand side
 takes: ``r, rho_s, g, rho_f, gamma, mu, h_r, V_b, geometry, beta, theta`` (the stage's angles),
+``motion`` (the stage's direction of motion, -1 in stage I and +1 in stage III: the ``v/|v|`` of F_s
+and F_c, fixed per stage so that the right-hand side is smooth where a stage ends at ``v = 0``),
 ``regime`` (per impact, see below), and two static entries, ``stage`` (1 or 3) and ``terms`` (the tuple
 of active force names, the same for the whole batch).
 
@@ -44,7 +46,7 @@ Driver
 :func:`simulate` chains stage I, the dry bounce (stage II, ``v2 = -e_dry v1``) and stage III for one
 impact with any backend of :mod:`impact.solvers`, bounded in steps, and returns an
 :class:`ImpactResult` whose ``outcome`` is ``"rebound"``, ``"captured"``, ``"stalled"``,
-``"step_limit"`` or ``"failed"``.
+``"step_limit"``, ``"t_bound"`` (a stage still running at ``t_bound``) or ``"failed"``.
 """
 
 from __future__ import annotations
@@ -123,6 +125,7 @@ def stage_params(
     p = {k: impact[k] for k in ("r", "rho_s", "g", "rho_f", "gamma", "mu", "h_r", "V_b", "geometry")}
     p["beta"] = impact["beta1"] if stage == 1 else impact["beta3"]
     p["theta"] = impact["theta1"] if stage == 1 else impact["theta3"]
+    p["motion"] = -1.0 if stage == 1 else 1.0  # v/|v| of F_s and F_c: down in stage I, up in III
     p["regime"] = np.asarray(LUBRICATION if regime is None else regime, dtype=float)
     p["stage"] = int(stage)
     p["terms"] = stage_terms(stage, terms)
@@ -451,8 +454,10 @@ def simulate(
             t, y = float(sol.t[0]), sol.y[:, :1].copy()
             if status == STEP_LIMIT:
                 return y[:, 0], "step_limit", t, "step limit"
-            if status in (FAILED, T_BOUND):
-                return y[:, 0], "failed", t, sol.message[0] or "time bound reached"
+            if status == T_BOUND:
+                return y[:, 0], "t_bound", t, f"stage {stage} still running at t = {t:g} s"
+            if status == FAILED:
+                return y[:, 0], "failed", t, sol.message[0]
             name = events[status].__name__
             if name != "ev_regime_exit":
                 return y[:, 0], name, t, ""

@@ -26,6 +26,8 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
+import numpy as np
+
 from afmpipe.constants import STANDARD_GRAVITY
 from afmpipe.materials import Liquid, Solid, liquid, solid
 
@@ -34,7 +36,10 @@ from . import forces as fl
 from .forces import WORK_TERMS
 from .model import ImpactResult, simulate
 
-__all__ = ["Scene", "Plan", "Result", "work_bounds", "first_order", "plan", "solve", "GEOMETRIES"]
+__all__ = [
+    "Scene", "Plan", "Result", "work_bounds", "first_order", "plan", "solve", "GEOMETRIES",
+    "random_scenes", "choice_error",
+]  # fmt: skip
 
 #: Bridge geometry name -> the factor ``k`` of :func:`impact.forces.bridge`.
 GEOMETRIES = {"sphere-sphere": 1.0, "sphere-plate": 2.0}
@@ -310,6 +315,18 @@ def first_order(scene: Scene) -> dict[str, float]:
     return out
 
 
+def _holds(scene: Scene, dropped) -> bool:
+    """Whether the meniscus force F_s can hold the sphere in the film (stage I static balance)."""
+    p = scene.params()
+    weight = scene.mass * p["g"] if "gravity" not in dropped else 0.0
+    vcap = float(fl.cap_volume(p["r"], p["beta1"]))
+    buoy = p["rho_f"] * vcap * p["g"] if "buoyancy" not in dropped else 0.0
+    phi1 = p["beta1"] + p["theta1"] - math.pi
+    fs = 2 * math.pi * p["gamma"] * p["r"] * math.sin(p["beta1"]) * math.sin(phi1)
+    fs = fs if "surface_tension" not in dropped else 0.0
+    return fs >= weight - buoy
+
+
 @dataclass(frozen=True)
 class Plan:
     """Which model a scene needs for a tolerance.
@@ -346,6 +363,12 @@ def plan(scene: Scene, tol: float | None) -> Plan:
         if total + bounds[name] <= 0.5 * tol * e0:
             total += bounds[name]
             dropped.append(name)
+    # a small work can still decide whether the meniscus holds the sphere (stall against creep):
+    # keep the static forces of stage I whenever dropping some of them flips that balance
+    statics = ("gravity", "buoyancy", "surface_tension")
+    if any(k in dropped for k in statics) and _holds(scene, ()) != _holds(scene, dropped):
+        dropped = [k for k in dropped if k not in statics]
+        total = sum(bounds[k] for k in dropped)
     kept = tuple(k for k in WORK_TERMS if k not in dropped)
     reason = f"budget error estimate {est / e0:.2g} E0 > {tol:g} E0; " + (
         f"dropped {', '.join(dropped)} (bounded work {total / e0:.2g} E0)" if dropped else "all terms kept"
@@ -399,7 +422,7 @@ def solve(
     scene: Scene,
     tol: float | None = None,
     *,
-    method: str = "RK45",
+    method: str = "LSODA",
     rtol: float | None = None,
     max_steps: int = 200_000,
     history: bool = False,
@@ -407,7 +430,9 @@ def solve(
     """Simulate ``scene`` with the model :func:`plan` picks for ``tol`` (``None``: the full model).
 
     ``rtol`` of the integrator defaults to ``1e-3 tol`` (clipped to [1e-12, 1e-6]; 1e-8 without
-    ``tol``).
+    ``tol``). The default method is LSODA: it switches to a stiff method by itself, which the slow,
+    viscous, creeping cases need (RK45 takes 25 times more evaluations there; it is the benchmark
+    baseline of issue 7, not the default).
     """
     t_start = time.perf_counter()
     pl = plan(scene, tol)
@@ -433,3 +458,36 @@ def solve(
         scene.stokes, res.outcome, pl.terms, res.nfev, e0, res.works, res.closure, pl.model, pl.dropped,
         pl.reason, method, rtol, time.perf_counter() - t_start, res,
     )  # fmt: skip
+
+
+def random_scenes(n: int, seed: int = 0) -> list[tuple[Scene, float]]:
+    """``n`` random scenes with a random tolerance each, for validating :func:`plan` (and for
+    benchmarks): liquid M5, M50 or water; glass bead of d in [0.5, 10] mm; delta in [10 um, 2 mm]
+    (5 % dry); v0 in [0.05, 5] m/s; h_r in [0.1, 20] um (all log-uniform); e_dry in [0.5, 1];
+    tol in {1e-3, 1e-2, 3e-2, 1e-1}."""
+    rng = np.random.default_rng(seed)
+
+    def logu(lo, hi):
+        return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+    out = []
+    for _ in range(n):
+        scene = Scene.make(
+            str(rng.choice(["M5", "M50", "water"])),
+            d=logu(0.5e-3, 10e-3),
+            delta=0.0 if rng.uniform() < 0.05 else logu(10e-6, 2e-3),
+            v0=logu(0.05, 5.0),
+            h_r=logu(0.1e-6, 20e-6),
+            e_dry=float(rng.uniform(0.5, 1.0)),
+        )
+        out.append((scene, float(rng.choice([1e-3, 1e-2, 3e-2, 1e-1]))))
+    return out
+
+
+def choice_error(chosen: Result, full: Result) -> float:
+    """Error of a chosen model against the full one, as a fraction of E0: the larger of the errors of
+    dE_wet and of the rebound energy ``m v3^2 / 2``."""
+    m = 2 * full.e0 / max(full.v0**2, fl.TINY)
+    de = abs(chosen.de_wet - full.de_wet)
+    dk = 0.5 * m * abs(chosen.v3**2 - full.v3**2)
+    return max(de, dk) / full.e0 if full.e0 > 0 else 0.0

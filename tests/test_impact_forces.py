@@ -24,11 +24,11 @@ def _param_sets():
         "r": 2.75e-3, "rho_s": 2580.0, "g": STANDARD_GRAVITY, "rho_f": m5.density,
         "gamma": m5.surface_tension, "mu": m5.viscosity,
         "beta": math.radians(120), "theta": math.radians(111), "h_r": 5e-6,
-        "V_b": (5.5e-3) ** 3 / 16, "geometry": 1.0,
+        "V_b": (5.5e-3) ** 3 / 16, "geometry": 1.0, "motion": 0.0,
     }  # fmt: skip
     zero_liquid = dict(base, rho_f=0.0, gamma=0.0, mu=0.0, V_b=0.0)
     tiny = {
-        k: (1e-300 if isinstance(v, float) and k not in ("beta", "theta", "geometry") else v)
+        k: (1e-300 if isinstance(v, float) and k not in ("beta", "theta", "geometry", "motion") else v)
         for k, v in base.items()
     }
     huge = dict(base, r=1.0, rho_s=1e5, rho_f=1e5, gamma=1e3, mu=1e6, h_r=0.0, V_b=1e3, geometry=2.0)
@@ -123,6 +123,16 @@ def test_lubrication_and_surface_tension_directions():
     phi = p["beta"] + p["theta"] - np.pi
     fs = 2 * np.pi * p["gamma"] * p["r"] * np.sin(p["beta"]) * np.sin(phi)
     assert fl.surface_tension(1e-4, -2.0, p["r"], p["gamma"], p["beta"], p["theta"]) == pytest.approx(fs)
+
+
+@pytest.mark.parametrize("motion", [-1.0, 1.0])
+def test_capillary_laws_take_the_stage_direction_when_given(motion):
+    p = PARAMS["paper"]
+    v = np.array([-1.0, -1e-12, 0.0, 1e-12, 1.0])
+    fs = fl.surface_tension(1e-4, v, p["r"], p["gamma"], p["beta"], p["theta"], motion)
+    assert np.all(fs == fs[0]) and np.sign(fs[0]) == -motion  # smooth through v = 0
+    fc = fl.bridge(1e-4, v, p["r"], p["gamma"], math.radians(10), p["h_r"], p["V_b"], 1.0, motion)
+    assert np.all(fc == fc[0]) and np.sign(fc[0]) == -motion
 
 
 def test_rupture_distance_is_lian_at_rest_and_grows_with_ca():
