@@ -394,7 +394,58 @@ def _rho(loss: str, u: np.ndarray):
 # ---------------------------------------------------------------------------------------------
 
 
-def _profile(spec: RHModel, rh, y, w, mult, grid, fixed: Mapping[str, float], budget: float = 4e6):
+def _solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve many small symmetric systems ``A x = b`` (..., k, k), (..., k): closed form for k <= 3.
+
+    The batched LAPACK call costs more per 3x3 system than the arithmetic; Cramer's rule on
+    the (ridged, positive definite) normal matrices is exact enough here.
+    """
+    k = A.shape[-1]
+    if k == 1:
+        return b / A[..., 0]
+    if k == 2:
+        a, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
+        det = a * d - c * c
+        return np.stack([(d * b[..., 0] - c * b[..., 1]) / det, (a * b[..., 1] - c * b[..., 0]) / det], -1)
+    if k == 3:
+        a00, a01, a02 = A[..., 0, 0], A[..., 0, 1], A[..., 0, 2]
+        a11, a12, a22 = A[..., 1, 1], A[..., 1, 2], A[..., 2, 2]
+        c00 = a11 * a22 - a12 * a12
+        c01 = a02 * a12 - a01 * a22
+        c02 = a01 * a12 - a02 * a11
+        c11 = a00 * a22 - a02 * a02
+        c12 = a01 * a02 - a00 * a12
+        c22 = a00 * a11 - a01 * a01
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+        return np.stack(
+            [
+                (c00 * b0 + c01 * b1 + c02 * b2) / det,
+                (c01 * b0 + c11 * b1 + c12 * b2) / det,
+                (c02 * b0 + c12 * b1 + c22 * b2) / det,
+            ],
+            -1,
+        )
+    return np.linalg.solve(A, b[..., None])[..., 0]
+
+
+def _profile(spec: RHModel, rh, y, w, mult, grid, fixed: Mapping[str, float], coarsen: int = 10):
+    """:func:`_profile_grid`, coarse to fine: every ``coarsen``-th grid point first, then the full
+    grid only between the lowest and highest coarse optimum of the replicates (+-1.5 coarse steps).
+    """
+    grid = None if grid is None else np.asarray(grid, dtype=float)
+    if grid is None or grid.size <= 6 * coarsen:
+        return _profile_grid(spec, rh, y, w, mult, grid, fixed)
+    coarse = grid[::coarsen]
+    c0, _ = _profile_grid(spec, rh, y, w, mult, coarse, fixed)
+    pad = 1.5 * (coarse[1] - coarse[0])
+    window = grid[(grid >= c0.min() - pad) & (grid <= c0.max() + pad)]
+    if window.size < 3:
+        window = grid
+    return _profile_grid(spec, rh, y, w, mult, window, fixed)
+
+
+def _profile_grid(spec: RHModel, rh, y, w, mult, grid, fixed: Mapping[str, float], budget: float = 4e6):
     """Best breakpoint and linear parameters for each row of ``mult``.
 
     Minimises ``sum_i mult_bi w_i (y_i - X_i(c) beta)^2`` over beta (closed form: normal
@@ -424,8 +475,9 @@ def _profile(spec: RHModel, rh, y, w, mult, grid, fixed: Mapping[str, float], bu
             yg = yg - v * X[:, :, j]
         Xf = X[:, :, free]  # (Gc, n, k)
         Gc = gs.size
-        Q = np.einsum("gik,gil->igkl", Xf, Xf).reshape(n, Gc * k * k)
-        P = np.einsum("gik,gi->igk", Xf, yg).reshape(n, Gc * k)
+        Xt = np.ascontiguousarray(Xf.transpose(1, 0, 2))  # (n, Gc, k)
+        Q = (Xt[:, :, :, None] * Xt[:, :, None, :]).reshape(n, Gc * k * k)
+        P = (Xt * yg.T[:, :, None]).reshape(n, Gc * k)
         Y2 = (yg**2).T  # (n, Gc)
         b_chunk = int(max(1, budget // max(1, Gc * k * k)))
         for s0 in range(0, B, b_chunk):
@@ -433,7 +485,7 @@ def _profile(spec: RHModel, rh, y, w, mult, grid, fixed: Mapping[str, float], bu
             A = (W @ Q).reshape(-1, Gc, k, k)
             b = (W @ P).reshape(-1, Gc, k)
             ridge = 1e-12 * np.trace(A, axis1=-2, axis2=-1)[..., None, None] * np.eye(k) + 1e-300 * np.eye(k)
-            beta = np.linalg.solve(A + ridge, b[..., None])[..., 0]
+            beta = _solve_small(A + ridge, b)
             sse[s0 : s0 + b_chunk, g0 : g0 + Gc] = W @ Y2 - np.einsum("bgk,bgk->bg", b, beta)
             beta_all[s0 : s0 + b_chunk, g0 : g0 + Gc] = beta
     j = np.argmin(sse, axis=1)

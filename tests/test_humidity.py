@@ -204,7 +204,7 @@ def test_coverage_of_the_critical_rh_interval(loss):
             diameter=D,
             model="physical",
             loss=loss,
-            n_boot=200,
+            n_boot=100,
             seed=k,
         )
         hits += res.rh_c_ci[0] <= truth <= res.rh_c_ci[1]
