@@ -94,6 +94,9 @@ _RETRACT = SEGMENTS["retract"]
 _HUBER_C = 1.5
 _N_BLOCKS = 32
 _CHUNK = 1024  # curves per chunk of the vectorised core
+#: fraction of the blocks between the last rupture and the end of the retract left out before the
+#: free part starts (a slow long-range tail right after the jump is not the baseline)
+_FREE_SKIP = 0.05
 #: the low-frequency noise between the free part and the jump, relative to its residual variance
 #: about the baseline (a random walk wanders further from a line fitted elsewhere); calibrated on
 #: synthetic random-walk noise so that (F_est - F_true) / f_crit_err has unit spread
@@ -416,7 +419,7 @@ def _core(yr, zr, b, nb, method, event_fraction, event_sigma):
     k_last = np.maximum(k_last, km)
 
     # --- final baseline: every valid block after the last event (plus a gap)
-    gap = 1 + (0.05 * (kend - k_last)).astype(int)
+    gap = 1 + (_FREE_SKIP * (kend - k_last)).astype(int)
     free = bvalid & (kidx >= (k_last + 1 + gap)[:, None])
     free = np.where(flat_end[:, None], far_end, free)
     n_free = free.sum(1)
