@@ -671,7 +671,7 @@ def write_report(
             lines.append(f"Kelvin prediction from the roughness: <b>{rk:.1f} %RH</b>")
         if np.isfinite(_num(law, "f_sat")):
             lines.append(
-                f"Saturation force: <b>{_e(_pm(_num(law, 'f_sat'), None, 'N'))}</b> "
+                f"Saturation force: <b>{_e(_pm(_num(law, 'f_sat'), _num(law, 'f_sat_stderr'), 'N'))}</b> "
                 f"({_e(law['f_sat'].attrs.get('mode', 'fit'))}); π γ d = "
                 f"{_e(_pm(_num(law, 'f_sat_pi_gamma_d'), None, 'N'))}"
             )
