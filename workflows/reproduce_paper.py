@@ -1,0 +1,222 @@
+"""Reproduce the paper's dynamic results (Figs. 4 and 5 equivalents and the numbers it states).
+
+Usage::
+
+    .venv/bin/python workflows/reproduce_paper.py [--out processed/paper] [--quick]
+
+Writes to ``--out`` (default ``processed/paper/``):
+
+* ``fig4_de_wet_vs_v0.png``: dE_wet against v0 for several film thicknesses, M5 and M50, the model
+  (solid) against the energy budget Eqs. 6-8 (dashed);
+* ``fig5_collapse.png``: dE_wet/E0 against 1/St for every rebound, with the fit
+  ``a St^-2 + b St^-1 + c`` (paper Fig. 5 inset);
+* ``de_wet_at_1ms.csv`` / ``.md``: dE_wet at 1 m/s for M5 and M50 over delta, beside the paper's
+  statements, and ``summary.json`` (the fit, the checks).
+
+Film thicknesses: the paper takes its data from Gollwitzer et al. 2012 (its ref. [10]) and does not
+list the delta of its curves; that work used films of order 0.1-1 mm under 5.5 mm glass beads, so
+delta = 0.1, 0.25, 0.5 and 1 mm (delta/d = 0.018-0.18) are used here, v0 from 0.1 to 2 m/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from impact.scene import Scene, solve  # noqa: E402
+
+LIQUIDS = ("M5", "M50")
+DELTAS = (0.1e-3, 0.25e-3, 0.5e-3, 1.0e-3)
+PAPER = {
+    "de_wet_M5_1ms": "about 20 uJ in M5 at |v0| = 1 m/s",
+    "ratio_M5_M50": "M5's dE_wet is nearly one third of M50's at 1 m/s",
+    "collapse_low": "dE_wet/E0 does not exceed 0.4 for St^-1 in [0, 0.005]",
+    "collapse_high": "dE_wet/E0 grows up to around 0.8 with increasing St^-1",
+}
+
+
+def sweep(v0s, deltas=DELTAS, liquids=LIQUIDS, method="LSODA", rtol=1e-9):
+    """Full-model results over liquid x delta x v0, as a list of dicts."""
+    rows = []
+    for liq in liquids:
+        for dl in deltas:
+            for v0 in v0s:
+                scene = Scene.make(liq, delta=dl, v0=float(v0))
+                r = solve(scene, method=method, rtol=rtol)
+                rows.append(
+                    {
+                        "liquid": liq, "delta": dl, "v0": float(v0), "stokes": r.stokes, "e0": r.e0,
+                        "de_wet": r.de_wet, "de_wet_paper": r.de_wet_paper, "de_dissipated": r.de_dissipated,
+                        "de_budget": r.de_budget, "e_wet": r.e_wet, "outcome": r.outcome, "v1": r.v1,
+                        "v3": r.v3, "closure_rel": r.closure / r.e0,
+                    }
+                )  # fmt: skip
+    return rows
+
+
+def collapse_fit(rows):
+    """Least-squares fit ``dE_wet/E0 = a St^-2 + b St^-1 + c`` over the rebounds."""
+    x = np.array([1 / r["stokes"] for r in rows if r["outcome"] == "rebound"])
+    y = np.array([r["de_wet"] / r["e0"] for r in rows if r["outcome"] == "rebound"])
+    a, b, c = np.polyfit(x, y, 2)
+    resid = y - np.polyval([a, b, c], x)
+    return {
+        "a": float(a),
+        "b": float(b),
+        "c": float(c),
+        "rms": float(np.sqrt(np.mean(resid**2))),
+        "n": int(x.size),
+    }
+
+
+def fig4(rows, path: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), sharey=False, constrained_layout=True)
+    colors = plt.cm.viridis(np.linspace(0.0, 0.85, len(DELTAS)))
+    for ax, liq in zip(axes, LIQUIDS, strict=True):
+        for dl, col in zip(DELTAS, colors, strict=True):
+            sel = [r for r in rows if r["liquid"] == liq and r["delta"] == dl]
+            v = np.array([r["v0"] for r in sel])
+            ax.plot(
+                v, [r["de_wet"] * 1e6 for r in sel], "-", color=col, lw=2, label=f"model, δ = {dl * 1e3:g} mm"
+            )
+            ax.plot(v, [r["de_budget"] * 1e6 for r in sel], "--", color=col, lw=1.3)
+            cap = [r for r in sel if r["outcome"] != "rebound"]
+            if cap:
+                ax.plot(
+                    [r["v0"] for r in cap], [r["de_wet"] * 1e6 for r in cap], "o", mfc="none", color=col, ms=5
+                )
+        ax.plot([], [], "k--", lw=1.3, label="energy budget, Eqs. 6-8")
+        ax.plot([], [], "ko", mfc="none", ms=5, label="captured (no rebound)")
+        if liq == "M5":
+            ax.plot([1.0], [20.0], "r*", ms=14, label="paper: ≈ 20 µJ at 1 m/s")
+        ax.set_title(f"{liq} (μ = {Scene.make(liq).liquid.viscosity * 1e3:g} mPa·s), d = 5.5 mm glass bead")
+        ax.set_xlabel("impact speed |v0| [m/s]")
+        ax.set_ylabel("ΔE_wet [µJ]")
+        ax.grid(alpha=0.3)
+        ax.set_xlim(0, max(r["v0"] for r in rows) * 1.02)
+        ax.set_ylim(0, None)
+        ax.legend(fontsize=8, loc="upper left")
+    fig.suptitle("Fig. 4 equivalent: wet energy loss against impact speed (model solid, Eqs. 6-8 dashed)")
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def fig5(rows, fit, path: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 5), constrained_layout=True)
+    markers = {"M5": "o", "M50": "s"}
+    colors = plt.cm.viridis(np.linspace(0.0, 0.85, len(DELTAS)))
+    for liq in LIQUIDS:
+        for dl, col in zip(DELTAS, colors, strict=True):
+            sel = [r for r in rows if r["liquid"] == liq and r["delta"] == dl and r["outcome"] == "rebound"]
+            ax.plot(
+                [1 / r["stokes"] for r in sel], [r["de_wet"] / r["e0"] for r in sel], markers[liq], color=col,
+                ms=5, mfc="none" if liq == "M50" else col, label=f"{liq}, δ = {dl * 1e3:g} mm",
+            )  # fmt: skip
+    x = np.linspace(0, max(1 / r["stokes"] for r in rows if r["outcome"] == "rebound"), 200)
+    ax.plot(x, np.polyval([fit["a"], fit["b"], fit["c"]], x), "k-", lw=1.5,
+            label=f"fit {fit['a']:.3g} St⁻² + {fit['b']:.3g} St⁻¹ + {fit['c']:.3g}")  # fmt: skip
+    ax.axvline(0.005, color="r", ls=":", lw=1)
+    ax.axhline(0.4, color="r", ls=":", lw=1)
+    ax.text(0.0052, 0.05, "St⁻¹ = 0.005", color="r", fontsize=8)
+    ax.text(x[-1] * 0.6, 0.41, "ΔE_wet/E0 = 0.4 (paper)", color="r", fontsize=8)
+    ax.set_xlabel("St⁻¹ = 9μ / (ρ_s d |v0|)")
+    ax.set_ylabel("ΔE_wet / E0")
+    ax.set_ylim(0, 1.0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2, loc="lower right")
+    ax.set_title("Fig. 5 equivalent: collapse of the wet loss on St⁻¹ (rebounds only)")
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def table_at_1ms(method="LSODA", rtol=1e-9):
+    """dE_wet at 1 m/s for M5 and M50 over delta."""
+    out = []
+    for dl in DELTAS:
+        r5 = solve(Scene.make("M5", delta=dl, v0=1.0), method=method, rtol=rtol)
+        r50 = solve(Scene.make("M50", delta=dl, v0=1.0), method=method, rtol=rtol)
+        out.append(
+            {
+                "delta_mm": dl * 1e3, "M5_de_wet_uJ": r5.de_wet * 1e6, "M50_de_wet_uJ": r50.de_wet * 1e6,
+                "ratio_M5_M50": r5.de_wet / r50.de_wet, "M5_de_budget_uJ": r5.de_budget * 1e6,
+                "M50_de_budget_uJ": r50.de_budget * 1e6, "M5_de_wet_paper_uJ": r5.de_wet_paper * 1e6,
+                "M50_de_wet_paper_uJ": r50.de_wet_paper * 1e6, "M5_de_dissipated_uJ": r5.de_dissipated * 1e6,
+                "M50_de_dissipated_uJ": r50.de_dissipated * 1e6, "E0_uJ": r5.e0 * 1e6,
+            }
+        )  # fmt: skip
+    return out
+
+
+def _markdown(table, checks):
+    cols = list(table[0])
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(f"{row[c]:.4g}" for c in cols) + " |" for row in table]
+    lines += ["", "| the paper says | this reproduction |", "|---|---|"]
+    lines += [f"| {PAPER[k]} | {v} |" for k, v in checks.items()]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(REPO / "processed" / "paper"), help="output folder")
+    ap.add_argument("--quick", action="store_true", help="a coarse v0 grid (for tests)")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    v0s = np.linspace(0.1, 2.0, 6 if args.quick else 20)
+    rows = sweep(v0s)
+    fit = collapse_fit(rows)
+    fig4(rows, out / "fig4_de_wet_vs_v0.png")
+    fig5(rows, fit, out / "fig5_collapse.png")
+    table = table_at_1ms()
+
+    reb = [r for r in rows if r["outcome"] == "rebound"]
+    low = [r["de_wet"] / r["e0"] for r in reb if 1 / r["stokes"] < 0.005]
+    allr = [r["de_wet"] / r["e0"] for r in reb]
+    m5 = [t["M5_de_wet_uJ"] for t in table]
+    ratio = [t["ratio_M5_M50"] for t in table]
+    max_inv_st = max(1 / r["stokes"] for r in reb)
+    checks = {
+        "de_wet_M5_1ms": f"{min(m5):.1f}-{max(m5):.1f} uJ over delta = 0.1-1 mm",
+        "ratio_M5_M50": f"{min(ratio):.2f}-{max(ratio):.2f}",
+        "collapse_low": f"max {max(low):.3f} for St^-1 < 0.005 ({len(low)} rebounds)" if low else "no point",
+        "collapse_high": f"max {max(allr):.3f} over the rebounds (St^-1 up to {max_inv_st:.3f})",
+    }
+    (out / "de_wet_at_1ms.md").write_text(_markdown(table, checks))
+    with open(out / "de_wet_at_1ms.csv", "w") as fh:
+        fh.write(",".join(table[0]) + "\n")
+        for row in table:
+            fh.write(",".join(f"{row[c]:.6g}" for c in row) + "\n")
+    summary = {
+        "deltas_m": list(DELTAS), "v0s": [float(v) for v in v0s], "fit": fit, "checks": checks,
+        "paper": PAPER,
+        "max_closure_rel": max(r["closure_rel"] for r in rows), "n_impacts": len(rows),
+        "outcomes": {k: sum(r["outcome"] == k for r in rows) for k in {r["outcome"] for r in rows}},
+    }  # fmt: skip
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(_markdown(table, checks))
+    print(f"collapse fit: a = {fit['a']:.4g}, b = {fit['b']:.4g}, c = {fit['c']:.4g} (rms {fit['rms']:.3g})")
+    print(f"wrote {out}/fig4_de_wet_vs_v0.png, fig5_collapse.png, de_wet_at_1ms.md/.csv, summary.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
