@@ -277,6 +277,9 @@ def parse_afmformats(path, data: bytes | None = None, group=None, *, session=Non
             if split is not None:
                 segment = split
         time = np.asarray(item["time"], dtype=float) if "time" in cols else None
+        rate = meta.get("rate approach")
+        if time is None and suffix == ".ibw" and rate and np.isfinite(rate) and rate > 0:
+            time = np.arange(height.size) / float(rate)  # the note's NumPtsPerSec
         k_used = meta.get("spring constant")
         s_used = meta.get("sensitivity")
         k_file = None if "spring constant" in override else k_used
