@@ -181,7 +181,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    v0s = np.linspace(0.1, 2.0, 6 if args.quick else 20)
+    v0s = np.round(np.linspace(0.1, 2.0, 6 if args.quick else 20), 6)
     rows = sweep(v0s)
     fit = collapse_fit(rows)
     fig4(rows, out / "fig4_de_wet_vs_v0.png")
