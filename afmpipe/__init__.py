@@ -17,6 +17,7 @@ from .errors import AfmpipeError  # noqa: E402
 from .humidity import fit_rh_law, fit_store  # noqa: E402
 from .ingest import ingest_session, read_session  # noqa: E402
 from .manifest import read_manifest  # noqa: E402
+from .pipeline import run  # noqa: E402
 from .pulloff import extract_pulloff  # noqa: E402
 from .report import write_report  # noqa: E402
 from .store import open_store, read_group, write_group, write_groups  # noqa: E402
@@ -35,4 +36,5 @@ __all__ = [
     "read_session",
     "ingest_session",
     "extract_pulloff",
+    "run",
 ]
