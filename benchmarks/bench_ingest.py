@@ -6,7 +6,8 @@
 * Text: ``read_curves`` against ``pandas.read_csv`` of the same numeric block (header rows skipped,
   the same separator). Target: overhead <= 1.5x.
 
-Prints a table (and writes it to processed/bench_ingest.txt); never asserts a time.
+Best of N alternating runs. Prints a table (and writes it to processed/bench_ingest.txt); never
+asserts a time.
 Run: ``.venv/bin/python benchmarks/bench_ingest.py [--repeat N]``.
 """
 
@@ -37,14 +38,20 @@ SESSION = SimpleNamespace(probe=SimpleNamespace(spring_constant=0.05, deflection
                                                 calibration="fill"))
 
 
-def _time(fn, repeat: int) -> float:
-    fn()  # warm-up (imports, caches)
-    samples = []
+def _pair(ours, base, repeat: int) -> tuple[float, float]:
+    """Best-of-``repeat`` times of two callables, run alternately so that a busy machine slows both
+    alike (the minimum is the least disturbed run; medians drift with the load)."""
+    ours()
+    base()  # warm-up (imports, caches)
+    t_ours, t_base = [], []
     for _ in range(repeat):
         t = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - t)
-    return statistics.median(samples)
+        ours()
+        t_ours.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        base()
+        t_base.append(time.perf_counter() - t)
+    return min(t_ours), min(t_base)
 
 
 def _afmformats_alone(path: Path):
@@ -99,8 +106,8 @@ def main(argv=None) -> int:
     suffixes = (".jpk-force", ".jpk-force-map", ".jpk-qi-data", ".ibw", ".h5", ".tab")
     binary = sorted(p for p in (REAL / "afm").glob("*") if p.name.endswith(suffixes))
     for p in binary:
-        ours = _time(lambda p=p: read_curves(p, None, SESSION), args.repeat)
-        base = _time(lambda p=p: _afmformats_alone(p), args.repeat)
+        ours, base = _pair(lambda p=p: read_curves(p, None, SESSION), lambda p=p: _afmformats_alone(p),
+                           args.repeat)
         n = int(read_curves(p, None, SESSION)["length"].sum())
         rows.append(("afmformats", p.name, n, ours, base, 1.3))
 
@@ -133,8 +140,7 @@ def main(argv=None) -> int:
             text_files.append((ntmdt, _pandas(ntmdt, None, "\t", decimal=",")))
         group = FileGroup("*", options={"dfl_sensitivity": "61 nm/nA"})
         for p, base_fn in text_files:
-            ours = _time(lambda p=p: read_curves(p, group, SESSION), args.repeat)
-            base = _time(base_fn, args.repeat)
+            ours, base = _pair(lambda p=p: read_curves(p, group, SESSION), base_fn, args.repeat)
             n = int(read_curves(p, group, SESSION)["length"].sum())
             rows.append(("text", p.name, n, ours, base, 1.5))
 

@@ -103,7 +103,7 @@ def parse_jpk_text(path, data: bytes | None = None, group=None, *, session=None)
     Several curves (``# index:`` blocks) give several curves.
     """
     data = _bytes(path, data)
-    if data.count(b"\r") != data.count(b"\r\n"):
+    if b"\r" in data and data.count(b"\r") != data.count(b"\n"):
         data = normalize_newlines(data)  # lone CRs; CRLF alone is handled as it is (stripped per line)
     # blocks: '#' header lines then numeric rows; each segment repeats the curve's header
     blocks: list[dict] = []
@@ -124,8 +124,10 @@ def parse_jpk_text(path, data: bytes | None = None, group=None, *, session=None)
             pos = end + 1
             continue
         # numeric rows up to the next header line
-        nxt = data.find(b"\n#", pos)
-        block_end = n if nxt < 0 else nxt + 1
+        nxt = data.find(b"#", pos)  # one-byte search (memchr); '#' only starts header lines
+        while nxt > 0 and data[nxt - 1] != 10:
+            nxt = data.find(b"#", nxt + 1)
+        block_end = n if nxt < 0 else nxt
         if "segmentIndex" not in hdr and "columns" not in hdr:
             raise FormatError("data rows before any '# columns:' header", path=path, line=lineno)
         blocks.append({"header": hdr, "rows": (data[pos:block_end], lineno)})
