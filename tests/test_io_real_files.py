@@ -195,3 +195,16 @@ def test_recalibration_from_raw_volts(real_data):
     assert ov.spring_constant_source.values[0] == "manifest"
     np.testing.assert_allclose(ov.force.values[0, :4000] / ds.force.values[0, :4000],
                                0.1 / ds.spring_constant.values[0], rtol=1e-9)
+
+
+def test_jpk_text_export_with_two_curves(real_data, tmp_path):
+    """A map export repeats the blocks with another '# index:'; each index is one curve."""
+    src = real_data / "afm_text" / "AFM-analysis_afmformats" / "force-save-2021.06.30-12.04.16.071.txt"
+    data = src.read_bytes()
+    second = data.replace(b"# index: 0", b"# index: 1").replace(b"# TEXT EXPORT\r\n", b"")
+    p = tmp_path / "two.txt"
+    p.write_bytes(data + second)
+    ds = read_curves(p)
+    assert ds.sizes["curve"] == 2 and list(ds.index_in_file.values) == [0, 1]
+    np.testing.assert_array_equal(ds.force.values[0], ds.force.values[1])
+    assert (ds.length.values == 9000).all()
