@@ -415,7 +415,7 @@ class Result:
 
 
 def _default_rtol(tol: float | None) -> float:
-    return 1e-8 if tol is None else float(min(1e-6, max(1e-12, 1e-3 * tol)))
+    return 1e-8 if tol is None else float(min(1e-4, max(1e-12, 1e-2 * tol)))
 
 
 def solve(
@@ -429,10 +429,13 @@ def solve(
 ) -> Result:
     """Simulate ``scene`` with the model :func:`plan` picks for ``tol`` (``None``: the full model).
 
-    ``rtol`` of the integrator defaults to ``1e-3 tol`` (clipped to [1e-12, 1e-6]; 1e-8 without
-    ``tol``). The default method is LSODA: it switches to a stiff method by itself, which the slow,
-    viscous, creeping cases need (RK45 takes 25 times more evaluations there; it is the benchmark
-    baseline of issue 7, not the default).
+    ``rtol`` of the integrator defaults to ``1e-2 tol`` (clipped to [1e-12, 1e-4]; 1e-8 without
+    ``tol``): the integration error then stays two decades below ``tol`` (validated on random
+    scenes, ``workflows/validate_scene_choice.py``).
+
+    The default method is LSODA: it switches to a stiff method by itself, which the slow, viscous,
+    creeping cases need (RK45 takes 15 times more evaluations there; it is the benchmark baseline
+    of issue 7, not the default).
     """
     t_start = time.perf_counter()
     pl = plan(scene, tol)
