@@ -252,13 +252,13 @@ def _bad_row(block: bytes, names: list[str], numeric: list[str], first_line: int
 def _read_block(block: bytes, names: list[str], path, first_line: int) -> dict[str, np.ndarray]:
     """The numeric block -> one float array per column and segment codes (pandas' C parser).
 
-    dtypes are inferred (cheaper than imposing them); a column that is not numeric, a short row or a
-    long row is then located by line (slow path, errors only).
+    Numeric dtypes are inferred (cheaper than imposing them), segments parsed as categories; a column
+    that is not numeric, a short row or a long row is then located by line (slow path, errors only).
     """
     numeric = [c for c in names if c != "segment"]
     try:
         frame = pd.read_csv(io.BytesIO(block), sep=r"\s+", header=None, names=names, comment="#",
-                            engine="c", skip_blank_lines=True)
+                            engine="c", skip_blank_lines=True, dtype={"segment": "category"})
     except UnicodeDecodeError as exc:
         line = first_line + block.count(b"\n", 0, exc.start)
         raise FormatError("not UTF-8 text", path=path, line=line, hint="re-export the file as text") from None
@@ -276,7 +276,9 @@ def _read_block(block: bytes, names: list[str], path, first_line: int) -> dict[s
             line, what = _bad_row(block, names, numeric, first_line)
             raise FormatError(what, path=path, line=line)
         out[c] = col.to_numpy(dtype=np.float64)
-    codes, words = pd.factorize(frame["segment"])
+    # the parser builds the categories itself: cheaper than strings + factorize
+    codes = frame["segment"].cat.codes.to_numpy()
+    words = frame["segment"].cat.categories
     if (codes < 0).any():  # a short row: pandas filled the segment with NaN
         line, what = _bad_row(block, names, numeric, first_line)
         raise FormatError(what, path=path, line=line)
