@@ -9,9 +9,12 @@ sha256 is already in the store (read with the same manifest settings) is not rea
 
 from __future__ import annotations
 
+import errno
 import glob as globmod
 import hashlib
 import json
+import os
+import stat
 import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -21,7 +24,7 @@ import numpy as np
 import xarray as xr
 
 from .align import align
-from .errors import AfmpipeError, StoreError
+from .errors import AfmpipeError, FormatError, StoreError
 from .io import concat_curves, empty_curves, read_curves
 from .io.rhlog import read_rh_logs
 from .manifest import MANIFEST_NAME, FileGroup, Session, read_manifest
@@ -102,8 +105,8 @@ def session_files(session: Session) -> tuple[_Files, _Files]:
         for g in groups:
             for p in sorted(globmod.glob(str(root / g.glob), recursive=True)):
                 path = Path(p)
-                if not path.is_file() or path.name == MANIFEST_NAME:
-                    continue
+                if path.name == MANIFEST_NAME or (path.is_dir() and "." not in Path(g.glob).name):
+                    continue  # a folder matched by a bare wildcard ("curves/*") was not asked for
                 rel = path.relative_to(root).as_posix()
                 out.setdefault(rel, (path, g))
         return out
@@ -111,6 +114,23 @@ def session_files(session: Session) -> tuple[_Files, _Files]:
     logs = match(session.rh_logs)
     curves = {k: v for k, v in match(session.curves).items() if k not in logs}
     return ([(k, *curves[k]) for k in sorted(curves)], [(k, *logs[k]) for k in sorted(logs)])
+
+
+def _not_regular(path: Path) -> str | None:
+    """Why a matched path is not a file to read (None for a regular file); never opens it (a FIFO blocks)."""
+    try:
+        st = path.stat()
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            return "a symbolic link loop, not a file"
+        if path.is_symlink():
+            return f"a dangling symbolic link (to {os.readlink(path)!r}), not a file"
+        return f"cannot be read ({exc.strerror})"
+    if stat.S_ISREG(st.st_mode):
+        return None
+    if stat.S_ISDIR(st.st_mode):
+        return "a directory, not a file"
+    return "not a regular file (a pipe, socket or device)"
 
 
 def _settings_fingerprint(session: Session) -> str:
@@ -227,11 +247,13 @@ def read_session(
 
         iterator = tqdm(curve_files, desc="curves", unit="file", file=sys.stderr)
     for rel, path, group in iterator:
+        why = _not_regular(path)
+        if why is not None:
+            reject(rel, FormatError(why, path=rel, hint="remove it, or narrow the glob in session.toml"))
+            continue
         try:
             sha = _sha256(path)
         except OSError as exc:
-            from .errors import FormatError
-
             reject(rel, FormatError(f"cannot read the file ({exc.strerror})", path=rel))
             continue
         inputs[rel] = sha
@@ -258,6 +280,11 @@ def read_session(
         order = np.lexsort((curves["index_in_file"].values, curves["file"].values.astype(str)))
         curves = curves.isel(curve=order)
 
+    for rel, path, _ in log_files:
+        why = _not_regular(path)
+        if why is not None:
+            reject(rel, FormatError(why, path=rel, hint="remove it, or narrow the glob in session.toml"))
+    log_files = [f for f in log_files if _not_regular(f[1]) is None]
     for rel, path, _ in log_files:
         try:
             inputs[rel] = _sha256(path)
