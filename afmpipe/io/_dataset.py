@@ -118,8 +118,10 @@ def _check_curve(c: RawCurve, path: str | None, n: int) -> None:
         raise DataError(
             f"curve {c.index_in_file} has no data points", path=path, hint="re-export the curve"
         )
-    if not np.isfinite(c.deflection).any() or not np.isfinite(c.piezo_height).any():
-        raise DataError(f"curve {c.index_in_file} holds no finite values", path=path)
+    for name in ("deflection", "piezo_height"):
+        if not np.isfinite(getattr(c, name)).any():
+            raise DataError(f"curve {c.index_in_file}: {name} holds no finite value (all NaN or inf)",
+                            path=path, hint="the export is damaged; re-export the curve")
     if c.raw_unit not in ("V", "m", "N"):
         raise DataError(f"unknown raw deflection unit {c.raw_unit!r}", path=path)
 
