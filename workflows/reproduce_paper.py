@@ -8,6 +8,8 @@ Writes to ``--out`` (default ``processed/paper/``):
 
 * ``fig4_de_wet_vs_v0.png``: dE_wet against v0 for several film thicknesses, M5 and M50, the model
   (solid) against the energy budget Eqs. 6-8 (dashed);
+* ``fig2_time_history.png``: one impact per liquid, gap and velocity against time and the work of
+  every term;
 * ``fig5_collapse.png``: dE_wet/E0 against 1/St for every rebound, with the fit
   ``a St^-2 + b St^-1 + c`` (paper Fig. 5 inset);
 * ``de_wet_at_1ms.csv`` / ``.md``: dE_wet at 1 m/s for M5 and M50 over delta, beside the paper's
@@ -146,6 +148,50 @@ def fig5(rows, fit, path: Path):
     plt.close(fig)
 
 
+def fig_history(path: Path, delta=0.5e-3, v0=1.0):
+    """One impact per liquid: gap and velocity against time (stage I then III), and the work of every
+    term (the time history the model gives and the energy budget cannot)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from impact.forces import WORK_TERMS
+
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), constrained_layout=True)
+    width = 0.38
+    for k, (liq, col) in enumerate((("M5", "tab:blue"), ("M50", "tab:red"))):
+        r = solve(Scene.make(liq, delta=delta, v0=v0), rtol=1e-9, history=True)
+        t1, y1 = r.detail.history[1]
+        t3, y3 = r.detail.history[3]
+        t = np.concatenate([t1, t1[-1] + t3]) * 1e3
+        h = np.concatenate([y1[0], y3[0]]) * 1e3
+        v = np.concatenate([y1[1], y3[1]])
+        axes[0].plot(t, h, "-", color=col, label=f"{liq}: {r.outcome}, e_wet = {r.e_wet:.3f}")
+        axes[1].plot(t, v, "-", color=col, label=liq)
+        axes[1].axvline(t1[-1] * 1e3, color=col, ls=":", lw=1)
+        w = [r.works[n] * 1e6 for n in WORK_TERMS]
+        axes[2].bar(np.arange(len(WORK_TERMS)) + (k - 0.5) * width, w, width, color=col, label=liq)
+    axes[0].axhline(delta * 1e3, color="k", ls="--", lw=1, label="film surface δ")
+    axes[0].set_xlabel("time since first touch [ms]")
+    axes[0].set_ylabel("gap h [mm]")
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("time since first touch [ms]")
+    axes[1].set_ylabel("velocity v [m/s] (up positive)")
+    axes[1].legend(fontsize=8, title="dotted: the wall (stage II)", title_fontsize=8)
+    axes[2].set_xticks(np.arange(len(WORK_TERMS)), [n.replace("_", "\n") for n in WORK_TERMS], fontsize=8)
+    axes[2].axhline(0, color="k", lw=0.8)
+    axes[2].set_ylabel("work over stages I + III [µJ]")
+    axes[2].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(
+        f"One impact, d = 5.5 mm glass bead at {v0:g} m/s on a {delta * 1e3:g} mm film (paper Fig. 2 stages)"
+    )
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
 def table_at_1ms(method="LSODA", rtol=1e-9):
     """dE_wet at 1 m/s for M5 and M50 over delta."""
     out = []
@@ -186,6 +232,7 @@ def main(argv=None) -> int:
     fit = collapse_fit(rows)
     fig4(rows, out / "fig4_de_wet_vs_v0.png")
     fig5(rows, fit, out / "fig5_collapse.png")
+    fig_history(out / "fig2_time_history.png")
     table = table_at_1ms()
 
     reb = [r for r in rows if r["outcome"] == "rebound"]
@@ -214,7 +261,8 @@ def main(argv=None) -> int:
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(_markdown(table, checks))
     print(f"collapse fit: a = {fit['a']:.4g}, b = {fit['b']:.4g}, c = {fit['c']:.4g} (rms {fit['rms']:.3g})")
-    print(f"wrote {out}/fig4_de_wet_vs_v0.png, fig5_collapse.png, de_wet_at_1ms.md/.csv, summary.json")
+    names = "fig4_de_wet_vs_v0.png, fig5_collapse.png, fig2_time_history.png, de_wet_at_1ms.*, summary.json"
+    print(f"wrote {out}/: {names}")
     return 0
 
 
