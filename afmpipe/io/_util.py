@@ -11,7 +11,7 @@ from typing import Any, TypeVar
 
 from ..errors import AfmpipeError, FormatError
 
-__all__ = ["unit_factor", "decode_text", "guard", "parse_quantity"]
+__all__ = ["unit_factor", "decode_text", "guard", "parse_quantity", "check_zip_members"]
 
 # the common cases without pint: unit -> (dimension, factor to SI)
 _FAST_UNITS = {
@@ -108,6 +108,42 @@ def decode_text(data: bytes, path: str | Path | None, encodings: tuple[str, ...]
     line = data.count(b"\n", 0, err.start) + 1
     raise FormatError(f"not {encodings[0]} text (byte 0x{data[err.start]:02x})", path=path, line=line,
                       hint="re-export the file as text")
+
+
+#: zip members: the largest declared size, the largest total, the largest compression ratio of a member
+#: above 1 MiB (deflate reaches ~1030:1 on zeros; real AFM data compresses < 10:1, properties < 20:1)
+ZIP_MAX_MEMBER = 512 * 1024 * 1024
+ZIP_MAX_TOTAL = 8 * 1024 * 1024 * 1024
+ZIP_MAX_RATIO = 200.0
+
+
+def check_zip_members(infos, path, *, max_member: int = ZIP_MAX_MEMBER, max_total: int = ZIP_MAX_TOTAL,
+                      max_ratio: float = ZIP_MAX_RATIO) -> None:
+    """Refuse a zip bomb before anything is extracted: declared sizes and ratios of ``ZipInfo`` entries.
+
+    The declared sizes bound what :mod:`zipfile` will return (it stops at ``file_size``), so checking
+    them first bounds time and memory whatever the compressed stream holds.
+
+    Raises
+    ------
+    FormatError
+        Naming the member whose declared size or compression ratio no real export has.
+    """
+    total = 0
+    for info in infos:
+        size, packed = int(info.file_size), max(int(info.compress_size), 1)
+        total += size
+        if size > max_member:
+            raise FormatError(f"zip member {info.filename} declares {size} bytes (over {max_member}): "
+                              "refused as a zip bomb or a damaged archive", path=path,
+                              hint="re-export the file from the instrument")
+        if size > (1 << 20) and size / packed > max_ratio:
+            raise FormatError(f"zip member {info.filename} expands {size / packed:.0f}-fold "
+                              f"({packed} -> {size} bytes): refused as a zip bomb", path=path,
+                              hint="re-export the file from the instrument")
+        if total > max_total:
+            raise FormatError(f"the zip members declare over {max_total} bytes in all: refused as a zip bomb",
+                              path=path, hint="re-export the file from the instrument")
 
 
 F = TypeVar("F", bound=Callable[..., Any])

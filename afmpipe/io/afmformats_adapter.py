@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import FormatError, MetadataError
 from ._dataset import RawCurve
-from ._util import guard
+from ._util import check_zip_members, guard
 
 __all__ = ["parse_afmformats", "sniff_jpk", "sniff_ibw", "sniff_hdf5", "sniff_tab", "AFMFORMATS_ERRORS"]
 
@@ -226,6 +226,18 @@ def parse_afmformats(path, data: bytes | None = None, group=None, *, session=Non
         afmformats cannot read the file, or a field's values are not in the units its label says.
     """
     path = Path(path)
+    if path.name.lower().endswith((".jpk-force", ".jpk-force-map", ".jpk-qi-data")):
+        # afmformats reads whole members into memory: a tiny archive declaring GBs would exhaust it
+        try:
+            with zipfile.ZipFile(path) as zf:
+                check_zip_members(zf.infolist(), path)
+                has_header = "header.properties" in zf.namelist()
+        except (zipfile.BadZipFile, OSError, ValueError) as exc:
+            raise FormatError(f"not a readable zip archive ({exc})", path=path,
+                              hint="a JPK file is a zip archive; check that it is complete") from None
+        if not has_header:
+            raise FormatError("the JPK archive has no header.properties (its metadata)", path=path,
+                              hint="the file is incomplete or not a JPK export; re-export it")
     probe = getattr(session, "probe", None)
     manifest = {
         "spring constant": getattr(probe, "spring_constant", None),

@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import FormatError, MetadataError
 from ._dataset import RawCurve
 from ._text import normalize_newlines, numeric_table, split_header
-from ._util import decode_text, guard, parse_quantity, unit_factor
+from ._util import check_zip_members, decode_text, guard, parse_quantity, unit_factor
 
 __all__ = [
     "parse_jpk_text", "sniff_jpk_text",
@@ -600,6 +600,7 @@ def parse_zip(path, data: bytes | None = None, group=None, *, session=None) -> l
         members.sort(key=lambda i: i.filename)
         if not members:
             raise FormatError("the zip archive is empty", path=path)
+        check_zip_members(members, path)
         for info in members:
             if info.file_size > _MAX_ZIP_MEMBER:
                 raise FormatError(f"member {info.filename} is too large ({info.file_size} bytes)", path=path)
