@@ -106,7 +106,7 @@ def _run(parse, group, data: bytes) -> None:
             assert np.shape(c.piezo_height) == np.shape(c.deflection) == np.shape(c.segment)
 
 
-_FUZZ = settings(max_examples=25, deadline=2000, suppress_health_check=[HealthCheck.too_slow,
+_FUZZ = settings(max_examples=60, deadline=2000, suppress_health_check=[HealthCheck.too_slow,
                                                                           HealthCheck.data_too_large],
                  database=None, derandomize=True)
 

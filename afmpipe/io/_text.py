@@ -14,8 +14,12 @@ __all__ = ["normalize_newlines", "numeric_table", "split_header"]
 
 
 def normalize_newlines(data: bytes) -> bytes:
-    """CRLF and lone CR -> LF (a Chiaro export mixes all three)."""
-    if b"\r" not in data:
+    """Lone CRs -> LF (a Chiaro export mixes CRLF, CR and LF).
+
+    Pure CRLF files are returned as they are (every reader strips the CR of its lines and pandas reads
+    CRLF natively), which saves two passes over the file.
+    """
+    if b"\r" not in data or data.count(b"\r") == data.count(b"\n"):
         return data
     return data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
 
@@ -58,14 +62,22 @@ def numeric_table(
         raise FormatError("no data rows", path=path, line=first_line, hint="the file is truncated")
     try:
         frame = pd.read_csv(
-            io.BytesIO(block), sep=sep, header=None, decimal=decimal, engine="c", dtype=np.float64,
-            usecols=usecols, skip_blank_lines=True, encoding="latin-1",
-            names=list(range(ncols)) if ncols is not None else None,
+            io.BytesIO(block), sep=sep, header=None, decimal=decimal, engine="c", usecols=usecols,
+            skip_blank_lines=True,
         )
-    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, OverflowError, IndexError) as exc:
+    except (ValueError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError, OverflowError,
+            IndexError) as exc:
         line, what = _locate(block, sep, ncols, decimal, first_line, usecols)
         raise FormatError(what or f"the numeric block cannot be parsed ({exc})", path=path, line=line,
                           hint="the file is damaged or not in the stated format") from None
+    width = len(usecols) if usecols is not None else ncols
+    bad_width = width is not None and frame.shape[1] != width
+    if bad_width or any(k not in "fiu" for k in frame.dtypes.map(lambda d: d.kind)):
+        line, what = _locate(block, sep, ncols, decimal, first_line, usecols)
+        if what is None and bad_width:
+            what = f"{frame.shape[1]} columns, expected {width}"
+        raise FormatError(what or "a value is not a number", path=path, line=line,
+                          hint="the file is damaged or not in the stated format")
     arr = frame.to_numpy(dtype=float)
     if arr.size == 0:
         raise FormatError("no data rows", path=path, line=first_line, hint="the file is truncated")

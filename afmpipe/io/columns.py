@@ -140,9 +140,17 @@ def parse_columns(path, data: bytes | None = None, group=None, *, session=None) 
 
         import pandas as pd
 
-        seg_raw = pd.read_csv(io.BytesIO(block), sep=delim, header=None, usecols=[idx["segment"]],
-                              dtype=str, engine="c", skip_blank_lines=True,
-                              names=list(range(len(header_fields))), encoding="latin-1").iloc[:, 0]
+        try:
+            seg_raw = pd.read_csv(io.BytesIO(block), sep=delim, header=None, usecols=[idx["segment"]],
+                                  dtype=str, engine="c", skip_blank_lines=True,
+                                  names=list(range(len(header_fields))), encoding="latin-1").iloc[:, 0]
+        except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+            raise FormatError(f"the segment column {targets['segment']!r} cannot be read ({exc})",
+                              path=path, key=targets["segment"],
+                              hint="every row needs one value per header field") from None
+        if seg_raw.size != arr.shape[0]:
+            raise FormatError(f"{seg_raw.size} segment values for {arr.shape[0]} rows", path=path,
+                              key=targets["segment"])
         words = seg_raw.str.strip().str.lower().to_numpy()
         codes = np.array([_SEGMENT_WORDS.get(w, -9) if isinstance(w, str) else -9 for w in words], np.int8)
         if (codes < 0).any():
