@@ -79,7 +79,7 @@ def to_si(
         ) from None
     if not isinstance(q, ureg.Quantity):
         q = ureg.Quantity(float(q), "")
-    if q.dimensionless and unit not in ("", "1"):
+    if q.unitless and unit not in ("", "1"):  # a bare number ("120 deg" has a unit: it converts)
         if require_unit:
             raise error(f"{value!r} has no unit", key=key, hint=f"write it with its unit, e.g. {example}")
         return float(q.magnitude)

@@ -46,24 +46,6 @@ JSON_KEYS = (
 )  # fmt: skip
 
 
-def _angle(raw: str, opt: str) -> float:
-    """An angle in rad from ``"120 deg"``, ``"2.09 rad"`` or a bare number (rad).
-
-    Not :func:`afmpipe.units.to_si`: pint counts angles as dimensionless, and ``to_si`` returns the
-    magnitude of a dimensionless quantity unconverted (``"120 deg"`` would give 120).
-    """
-    from afmpipe.units import registry
-
-    text = raw.strip().replace("°", " deg")
-    try:
-        q = registry().Quantity(text)
-        return float(q.to("radian").magnitude) if hasattr(q, "to") else float(q)
-    except Exception:
-        raise AfmpipeError(
-            f"cannot read {raw!r} as an angle", key=opt, hint='e.g. "120 deg" or 2.094'
-        ) from None
-
-
 def _scene_from_args(args: argparse.Namespace):
     from .scene import Scene
 
@@ -71,11 +53,8 @@ def _scene_from_args(args: argparse.Namespace):
     for opt, (key, unit, _help) in SCENE_OPTIONS.items():
         raw = getattr(args, opt.lstrip("-").replace("-", "_"))
         if raw is not None:
-            kwargs[key] = (
-                _angle(raw, opt)
-                if unit == "rad"
-                else to_si(raw, unit, key=opt, require_unit=False, error=AfmpipeError)
-            )
+            kwargs[key] = to_si(raw.replace("°", " deg"), unit, key=opt, require_unit=False,
+                                error=AfmpipeError)
     if "v0" in kwargs:
         kwargs["v0"] = abs(kwargs["v0"])
     return Scene.make(args.liquid, args.particle, bridge_geometry=args.bridge_geometry, **kwargs)

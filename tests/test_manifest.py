@@ -159,3 +159,12 @@ def test_session_is_frozen(tmp_path):
     with pytest.raises(AttributeError):
         s.temperature = 300.0  # type: ignore[misc]
     assert math.isfinite(s.parameters()["roughness_rms_m"])
+
+
+def test_angles_convert_to_radians():
+    from afmpipe.units import to_si
+
+    assert to_si("120 deg", "rad") == pytest.approx(math.radians(120.0))
+    assert to_si("2.5", "rad", require_unit=False) == 2.5
+    with pytest.raises(ManifestError, match="no unit"):
+        to_si("2.5", "rad")
