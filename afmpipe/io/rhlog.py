@@ -32,7 +32,6 @@ from __future__ import annotations
 import io
 import re
 from collections.abc import Sequence
-from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -58,10 +57,6 @@ _TS_RE = re.compile(
     r"|\d{2}\.\d{2}\.\d{4}[ T]\d{1,2}:\d{2}(?::\d{2}(?:[.,]\d+)?)?"
     r")\s*\]?[\s,;\t]*"
 )
-_TS_FORMATS = ("%Y-%m-%d %H:%M:%S.%f", "%Y-%m-%d %H:%M:%S", "%Y-%m-%d %H:%M", "%Y/%m/%d %H:%M:%S.%f",
-               "%Y/%m/%d %H:%M:%S", "%Y/%m/%d %H:%M", "%d.%m.%Y %H:%M:%S.%f", "%d.%m.%Y %H:%M:%S",
-               "%d.%m.%Y %H:%M")
-
 
 def _clean_bytes(data: bytes) -> bytes:
     return data.replace(b"\x00", b"").replace(b"\r\n", b"\n").replace(b"\r", b"\n")
@@ -94,55 +89,61 @@ def _temperature_to_k(values: np.ndarray, unit: str) -> np.ndarray:
                       hint='use "degC", "degF" or "K"')
 
 
-def _parse_ts(text: str, fmt: str | None) -> datetime:
-    text = text.replace("T", " ").replace(",", ".")
+_DMY = re.compile(r"^(\d{2})\.(\d{2})\.(\d{4})")
+
+
+def _bulk_times(stamps: list[str], fmt: str | None) -> np.ndarray:
+    """Timestamp strings -> datetime64[ns] in one pandas call (NaT where unparseable)."""
     if fmt:
-        return datetime.strptime(text, fmt)
-    for f in _TS_FORMATS:
-        try:
-            return datetime.strptime(text, f)
-        except ValueError:
-            continue
-    raise ValueError(text)
+        out = pd.to_datetime(pd.Series(stamps).str.replace("T", " ", regex=False), format=fmt,
+                             errors="coerce")
+        return out.to_numpy(dtype="datetime64[ns]")
+    iso = [_DMY.sub(r"\3-\2-\1", x).replace("/", "-").replace(",", ".").replace("T", " ") for x in stamps]
+    out = pd.to_datetime(pd.Series(iso), format="ISO8601", errors="coerce")
+    return out.to_numpy(dtype="datetime64[ns]")
 
 
 def _parse_vaisala(text: str, path, options) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     fmt = options.get("timestamp_format")
-    times, rhs, temps = [], [], []
+    stamps, rhs, temps, units = [], [], [], []
     skipped = 0
+    ts_match, rh_search, t_search = _TS_RE.match, _RH_RE.search, _T_RE.search
     for line in text.split("\n"):
-        if not line.strip():
+        if not line or line.isspace():
             continue
-        m = _TS_RE.match(line)
+        m = ts_match(line)
         if m is None:
             skipped += 1
             continue
         rest = line[m.end():]
-        rh = _RH_RE.search(rest)
+        rh = rh_search(rest)
         if rh is None:
             skipped += 1
             continue
-        try:
-            when = _parse_ts(m.group("ts"), fmt)
-        except ValueError:
-            skipped += 1
-            continue
         # temperature: search outside the RH field so that "%RH T=" is not misread
-        rest_wo = rest[: rh.start()] + " " * (rh.end() - rh.start()) + rest[rh.end():]
-        t = _T_RE.search(rest_wo)
-        rh_v = float(rh.group(1).replace(",", "."))
+        t = t_search(rest, 0, rh.start()) or t_search(rest, rh.end())
+        stamps.append(m.group("ts"))
+        rhs.append(rh.group(1))
         if t is not None:
-            tv = float(t.group(1).replace(",", "."))
-            tk = _temperature_to_k(np.array([tv]), t.group(2) or "C")[0]
+            temps.append(t.group(1))
+            units.append((t.group(2) or "C").replace("°", "").replace("'", "").replace("deg", "")
+                         .strip().upper())
         else:
-            tk = np.nan
-        times.append(when)
-        rhs.append(rh_v)
-        temps.append(tk)
-    if not times:
+            temps.append("nan")
+            units.append("C")
+    if not stamps:
         raise FormatError("no line with a timestamp and an RH reading", path=path,
                           hint="is this a Vaisala log? set format and timestamp_format in [[rh_logs]]")
-    return np.array(times, dtype="datetime64[ns]"), np.array(rhs), np.array(temps), skipped
+    times = _bulk_times(stamps, fmt)
+    rh = np.array([x.replace(",", ".") for x in rhs], dtype=float)
+    tv = np.array([x.replace(",", ".") for x in temps], dtype=float)
+    unit = np.array(units)
+    tk = np.full(tv.shape, np.nan)
+    for u in np.unique(unit):
+        sel = unit == u
+        tk[sel] = _temperature_to_k(tv[sel], u)
+    bad = np.isnat(times)
+    return times[~bad], rh[~bad], tk[~bad], skipped + int(bad.sum())
 
 
 def _read_csv(data: bytes, path, **kw) -> pd.DataFrame:
