@@ -112,3 +112,16 @@ def test_generic_columns_errors(tmp_path, text, group, kind, needle):
     with pytest.raises(kind) as e:
         _columns(tmp_path, text, **group)
     assert needle in e.value.one_line()
+
+
+def test_override_mode_hands_the_manifest_values_to_afmformats(real_data, monkeypatch):
+    import afmpipe.io.afmformats_adapter as adapter
+
+    calls = []
+    real = adapter._load
+    monkeypatch.setattr(adapter, "_load", lambda p, o: calls.append(dict(o)) or real(p, o))
+    over = SimpleNamespace(probe=SimpleNamespace(spring_constant=0.1, deflection_sensitivity=None,
+                                                 calibration="override"))
+    ds = read_curves(real_data / "afm" / "fmt-jpk-fd_single-modified_2023.jpk-force", None, over)
+    assert calls == [{"spring constant": 0.1}]  # one load, not a failing one first
+    assert ds.spring_constant_source.values[0] == "manifest" and ds.sensitivity_source.values[0] == "file"

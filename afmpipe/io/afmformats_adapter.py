@@ -244,6 +244,11 @@ def parse_afmformats(path, data: bytes | None = None, group=None, *, session=Non
         "sensitivity": getattr(probe, "deflection_sensitivity", None),
     }
     override: dict = {}
+    is_jpk = path.name.lower().endswith((".jpk-force", ".jpk-force-map", ".jpk-qi-data"))
+    if is_jpk and getattr(probe, "calibration", "fill") == "override":
+        # the manifest wins anyway: hand its values to afmformats at once instead of letting a file
+        # without them fail first (a second full load); the ibw loader refuses overrides
+        override = {key: float(v) for key, v in manifest.items() if v is not None}
     try:
         items = _load(path, override)
     except _Missing as missing:
@@ -264,8 +269,7 @@ def parse_afmformats(path, data: bytes | None = None, group=None, *, session=Non
         raise FormatError("afmformats found no curves in the file", path=path)
 
     suffix = path.suffix.lower()
-    stamps = _jpk_time_stamps(path) if path.name.lower().endswith((".jpk-force", ".jpk-force-map",
-                                                                     ".jpk-qi-data")) else {}
+    stamps = _jpk_time_stamps(path) if is_jpk else {}
     raws: list[RawCurve] = []
     for i, item in enumerate(items):
         meta = dict(item.metadata)
