@@ -286,7 +286,12 @@ class _Table:
             return default
         self.used.add(name)
         key = self.key(name)
-        return to_si(self.data[name], unit, key=key, example=_example(key).split("= ")[-1])
+        try:
+            return to_si(self.data[name], unit, key=key, example=_example(key).split("= ")[-1])
+        except ManifestError as exc:
+            if exc.path is None:
+                exc.path = None if self.source is None else str(self.source)  # name the file, as others do
+            raise
 
     def string(self, name: str, *, required: bool = False, default: str | None = None) -> str | None:
         if name not in self.data:
