@@ -6,7 +6,7 @@ import argparse
 import sys
 import traceback
 
-__all__ = ["add_ingest_parser", "cmd_ingest"]
+__all__ = ["add_ingest_parser", "cmd_ingest", "reject_printer"]
 
 
 def add_ingest_parser(sub) -> argparse.ArgumentParser:
@@ -27,21 +27,27 @@ def add_ingest_parser(sub) -> argparse.ArgumentParser:
     return p
 
 
+def reject_printer(args: argparse.Namespace):
+    """The ``on_reject`` callback of the CLI: one stderr line per rejected file (traceback with
+    ``--debug``); silent with ``--strict``, where the stopping error is printed by ``run_cli``."""
+    debug = bool(getattr(args, "debug", False))
+
+    def on_reject(exc) -> None:
+        if args.strict:
+            return
+        if debug:
+            traceback.print_exception(exc, file=sys.stderr)
+        print(f"afmpipe: rejected: {exc.one_line()}", file=sys.stderr)
+
+    return on_reject
+
+
 def cmd_ingest(args: argparse.Namespace) -> int:
     """Run the ingest; one stderr line per rejected file; exit 1 if any."""
     from .cli import EXIT_OK, EXIT_REJECTED
     from .ingest import ingest_session
 
-    debug = bool(getattr(args, "debug", False))
-
-    def on_reject(exc) -> None:
-        if args.strict:
-            return  # run_cli prints the error that stops the run
-        if debug:
-            traceback.print_exception(exc, file=sys.stderr)
-        print(f"afmpipe: rejected: {exc.one_line()}", file=sys.stderr)
-
-    result = ingest_session(args.session, args.store, strict=args.strict, on_reject=on_reject)
+    result = ingest_session(args.session, args.store, strict=args.strict, on_reject=reject_printer(args))
     for note in result.warnings:
         print(f"afmpipe: warning: {' '.join(note.split())}", file=sys.stderr)
     n_curves = result.curves.sizes.get("curve", 0)

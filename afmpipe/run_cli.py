@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import traceback
 
 __all__ = ["add_run_parser", "cmd_run"]
 
@@ -41,17 +40,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .cli import EXIT_OK, EXIT_REJECTED
+    from .ingest_cli import reject_printer
     from .pipeline import run
     from .pulloff import DEFAULT_METHOD
-
-    debug = bool(getattr(args, "debug", False))
-
-    def on_reject(exc) -> None:
-        if args.strict:
-            return
-        if debug:
-            traceback.print_exception(exc, file=sys.stderr)
-        print(f"afmpipe: rejected: {exc.one_line()}", file=sys.stderr)
 
     res = run(
         args.session,
@@ -62,7 +53,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         scheduler=args.scheduler,
         fit_options={"model": args.model, "loss": args.loss},
         report=args.report,
-        on_reject=on_reject,
+        on_reject=reject_printer(args),
     )
     for note in res.ingest.warnings:
         print(f"afmpipe: warning: {' '.join(note.split())}", file=sys.stderr)
