@@ -143,6 +143,9 @@ def _parse_vaisala(text: str, path, options) -> tuple[np.ndarray, np.ndarray, np
         sel = unit == u
         tk[sel] = _temperature_to_k(tv[sel], u)
     bad = np.isnat(times)
+    if bad.all():
+        raise FormatError(f"no timestamp parses as a date (the first is {stamps[0]!r})", path=path,
+                          hint="set timestamp_format (strptime) in [[rh_logs]] if the dates are valid")
     return times[~bad], rh[~bad], tk[~bad], skipped + int(bad.sum())
 
 
