@@ -164,9 +164,12 @@ def _split_by_file(ds: xr.Dataset) -> dict[str, xr.Dataset]:
         return {}
     ds = ds.drop_vars([v for v in _ALIGNED if v in ds])
     sha = ds["file_sha256"].values.astype(str)
+    files = ds["file"].values.astype(str) if "file" in ds else None
     out = {}
     for s in np.unique(sha):
         idx = np.flatnonzero(sha == s)
+        if files is not None:  # files with identical bytes: one copy's curves, else each reuse doubles them
+            idx = idx[files[idx] == files[idx[0]]]
         part = ds.isel(curve=idx)
         n = int(part["length"].max()) if part.sizes["curve"] else 0
         out[s] = part.isel(sample=slice(0, n))
