@@ -61,24 +61,35 @@ def numeric_table(
     if not block.strip():
         raise FormatError("no data rows", path=path, line=first_line, hint="the file is truncated")
     try:
-        frame = pd.read_csv(
-            io.BytesIO(block), sep=sep, header=None, decimal=decimal, engine="c", usecols=usecols,
-            skip_blank_lines=True,
-        )
+        # no usecols/names/dtype: each costs more than reading the whole row and choosing after
+        frame = pd.read_csv(io.BytesIO(block), sep=sep, header=None, decimal=decimal, engine="c",
+                            skip_blank_lines=True)
     except (ValueError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError, OverflowError,
             IndexError) as exc:
         line, what = _locate(block, sep, ncols, decimal, first_line, usecols)
         raise FormatError(what or f"the numeric block cannot be parsed ({exc})", path=path, line=line,
                           hint="the file is damaged or not in the stated format") from None
-    width = len(usecols) if usecols is not None else ncols
-    bad_width = width is not None and frame.shape[1] != width
-    if bad_width or any(k not in "fiu" for k in frame.dtypes.map(lambda d: d.kind)):
+    n_have = frame.shape[1]
+    cols = list(range(n_have)) if usecols is None else list(usecols)
+    bad_width = (ncols is not None and n_have != ncols) or (cols and max(cols) >= n_have)
+    arr = None
+    if not bad_width:
+        try:  # the happy path: every column numeric (one conversion, no per-column checks)
+            arr = frame.to_numpy(dtype=float)
+        except (ValueError, TypeError):
+            try:  # an unused column holds text (e.g. a segment column): take the used ones only
+                arr = np.column_stack([frame.iloc[:, c].to_numpy(dtype=float) for c in cols])
+                cols = list(range(len(cols)))
+            except (ValueError, TypeError):
+                arr = None
+    if arr is None:
         line, what = _locate(block, sep, ncols, decimal, first_line, usecols)
         if what is None and bad_width:
-            what = f"{frame.shape[1]} columns, expected {width}"
+            what = f"{n_have} columns, expected {ncols if ncols is not None else max(cols) + 1}"
         raise FormatError(what or "a value is not a number", path=path, line=line,
                           hint="the file is damaged or not in the stated format")
-    arr = frame.to_numpy(dtype=float)
+    if usecols is not None and cols != list(range(arr.shape[1])):
+        arr = arr[:, cols]
     if arr.size == 0:
         raise FormatError("no data rows", path=path, line=first_line, hint="the file is truncated")
     return arr
