@@ -239,25 +239,50 @@ def headline(
     imp = _grid_params(axes)
     n = imp["v0"].size
     rng = np.random.default_rng(seed)
-    # the fast integrator, the whole sweep, then the baseline loop, in the same run
-    t0 = time.perf_counter()
-    res_fast = simulate_batch({k: imp[k] for k in IMPACT_KEYS}, rtol=fast["rtol"])
-    fast_s = time.perf_counter() - t0
-    log(f"fast batch integrator, rtol {fast['rtol']:g}: {n} impacts in {fast_s:.2f} s")
+    # both in the same run, interleaved so that a change of the machine's load hits both: the fast
+    # sweep runs before, between the halves of and after the baseline loop (median of the three)
+    full = {k: imp[k] for k in IMPACT_KEYS}
     loop_idx = np.arange(n)
     if baseline_sample and baseline_sample < n:
         loop_idx = np.sort(rng.choice(n, size=baseline_sample, replace=False))
+    halves = np.array_split(loop_idx, 2)
     rk = SolveIvpBackend("RK45")
-    t0 = time.perf_counter()
-    res_base = simulate_batch({k: imp[k][loop_idx] for k in IMPACT_KEYS}, rtol=base["rtol"], method=rk)
-    base_measured = time.perf_counter() - t0
-    base_s = base_measured * n / loop_idx.size
+    fast_wall, fast_cpu, base_wall, base_cpu, base_parts = [], [], 0.0, 0.0, []
+
+    def run_fast():
+        w, c = time.perf_counter(), time.process_time()
+        res = simulate_batch(full, rtol=fast["rtol"])
+        fast_wall.append(time.perf_counter() - w)
+        fast_cpu.append(time.process_time() - c)
+        log(f"fast batch integrator, rtol {fast['rtol']:g}: {n} impacts in {fast_wall[-1]:.2f} s "
+            f"(cpu {fast_cpu[-1]:.2f} s)")  # fmt: skip
+        return res
+
+    res_fast = run_fast()
+    for half in halves:
+        w, c = time.perf_counter(), time.process_time()
+        base_parts.append(
+            simulate_batch({k: imp[k][half] for k in IMPACT_KEYS}, rtol=base["rtol"], method=rk)
+        )
+        base_wall += time.perf_counter() - w
+        base_cpu += time.process_time() - c
+        log(f"solve_ivp(RK45) loop, rtol {base['rtol']:g}: {half.size} impacts, {base_wall:.1f} s so far")
+        run_fast()
+    res_base_v3 = np.concatenate([r.v3 for r in base_parts])
+    res_base_outcome = np.concatenate([r.outcome for r in base_parts])
+    base_measured = base_wall
+    base_s = base_wall * n / loop_idx.size
+    base_cpu_s = base_cpu * n / loop_idx.size
+    fast_s, fast_cpu_s = statistics.median(fast_wall), statistics.median(fast_cpu)
     extrapolated = loop_idx.size < n
-    log(f"solve_ivp(RK45) loop, rtol {base['rtol']:g}: {loop_idx.size} impacts in {base_measured:.1f} s"
-        + (f" -> EXTRAPOLATED to {n} impacts: {base_s:.1f} s" if extrapolated else ""))  # fmt: skip
+    note = f" -> EXTRAPOLATED to {n} impacts: {base_s:.1f} s" if extrapolated else ""
+    log(
+        f"solve_ivp(RK45) loop, rtol {base['rtol']:g}: {loop_idx.size} impacts in {base_measured:.1f} s "
+        f"(cpu {base_cpu:.1f} s){note}"
+    )
     # the two runs of the full sweep agree with each other where both ran
     pos = loop_idx
-    agree = float(np.max(rel_error(res_fast.v3[pos], res_base.v3, res_fast.v0[pos])))
+    agree = float(np.max(rel_error(res_fast.v3[pos], res_base_v3, res_fast.v0[pos])))
     return {
         "speedup": base_s / fast_s,
         "baseline_error": base["error"],
@@ -273,6 +298,7 @@ def headline(
             "rtol": base["rtol"],
             "seconds": base_s,
             "seconds_measured": base_measured,
+            "cpu_seconds": base_cpu_s,
             "impacts_timed": int(loop_idx.size),
             "extrapolated": extrapolated,
             **{k: v for k, v in base.items() if k not in ("method", "rtol")},
@@ -281,11 +307,14 @@ def headline(
             "method": "impact.fast batch (vectorised Dormand-Prince 5(4))",
             "rtol": fast["rtol"],
             "seconds": fast_s,
+            "seconds_repeats": fast_wall,
+            "cpu_seconds": fast_cpu_s,
             "impacts_timed": int(n),
             **{k: v for k, v in fast.items() if k not in ("method", "rtol")},
         },  # fmt: skip
         "fast_vs_baseline_v3_max": agree,
-        "outcomes_equal_fast_vs_baseline": bool(np.all(res_fast.outcome[pos] == res_base.outcome)),
+        "outcomes_equal_fast_vs_baseline": bool(np.all(res_fast.outcome[pos] == res_base_outcome)),
+        "speedup_cpu": base_cpu_s / fast_cpu_s,
     }
 
 
@@ -349,7 +378,8 @@ def run_bench(
     log(
         f"HEADLINE {head['n_impacts']} impacts: solve_ivp(RK45) loop at rtol {b['rtol']:g} "
         f"{b['seconds']:.1f} s{extra}"
-        f" vs fast batch at rtol {f['rtol']:g} {f['seconds']:.2f} s: speedup {head['speedup']:.0f}x; "
+        f" vs fast batch at rtol {f['rtol']:g} {f['seconds']:.2f} s (median of 3, interleaved): "
+        f"speedup {head['speedup']:.0f}x (cpu time: {head['speedup_cpu']:.0f}x); "
         f"max relative error baseline {head['baseline_error']:.2e}, fast {head['fast_error']:.2e} "
         f"(the table's {n_scenes} random impacts of the sweep vs a reference at rtol 1e-12)"
     )  # fmt: skip

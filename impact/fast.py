@@ -203,8 +203,8 @@ class BatchBackend:
             nfev[idx] += _N_STAGES
             scale = at + np.maximum(np.abs(y), np.abs(y_new)) * rtol
             err = _rms(h * (_E @ K2).reshape(n_state, m) / scale)
-            good = np.isfinite(err) & np.all(np.isfinite(y_new), axis=0)
-            err = np.where(good, err, np.inf)
+            finite = np.isfinite(err) & np.isfinite(y_new[0]) & np.isfinite(y_new[1])
+            err = np.where(finite, err, np.inf)  # a non-finite step is rejected (then fails as too small)
             acc = err < 1.0
             # --- step-size control (scipy's RK45 rule, per impact)
             with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
@@ -265,10 +265,13 @@ class BatchBackend:
                     hist[idx[i]][0].append(t_new[i])
                     hist[idx[i]][1].append(y_new[:, i].copy())
             # move the accepted impacts forward
-            t = np.where(acc, t_new, t)
-            y = np.where(acc, y_new, y)
-            f = np.where(acc, f_new, f)
-            g_old = np.where(acc, g_new, g_old)
+            if acc.all():
+                t, y, f, g_old = t_new, y_new, f_new, g_new
+            else:
+                t = np.where(acc, t_new, t)
+                y = np.where(acc, y_new, y)
+                f = np.where(acc, f_new, f)
+                g_old = np.where(acc, g_new, g_old)
             at_bound = acc & (t >= t_bound) & ~fired_col
             if at_bound.any():
                 status[idx[at_bound]] = T_BOUND
