@@ -208,3 +208,14 @@ def test_jpk_text_export_with_two_curves(real_data, tmp_path):
     assert ds.sizes["curve"] == 2 and list(ds.index_in_file.values) == [0, 1]
     np.testing.assert_array_equal(ds.force.values[0], ds.force.values[1])
     assert (ds.length.values == 9000).all()
+
+
+def test_jpk_text_one_pass_equals_segment_by_segment(real_data, monkeypatch):
+    import afmpipe.io.vendor_text as vendor_text
+
+    src = real_data / "afm_text" / "AFM-analysis_afmformats" / "force-save-2021.06.30-12.04.16.071.txt"
+    fast = read_curves(src)
+    monkeypatch.setattr(vendor_text, "_jpk_tables_in_one_pass", lambda data, blocks: {})
+    slow = read_curves(src)
+    for name in ("force", "piezo_height", "time", "segment", "deflection_raw"):
+        np.testing.assert_array_equal(fast[name].values, slow[name].values)

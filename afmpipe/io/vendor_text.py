@@ -88,6 +88,40 @@ def _jpk_date(text: str, group, path, line: int) -> tuple[datetime | None, str |
     return naive, f"unknown zone abbreviation {abbr!r}: the manifest's timezone {zone!r} is used"
 
 
+def _jpk_tables_in_one_pass(data: bytes, blocks: list[dict]) -> dict[int, np.ndarray]:
+    """Every segment's numbers from one pandas call over the whole export (comments skipped).
+
+    Segments may have fewer columns (the pause): pandas pads their rows on the right with NaN, and
+    each segment's rows are split off by its line count. Any doubt (blank lines, rows that do not
+    add up, text) returns {} and the segments are read one by one with line-precise errors.
+    """
+    import io
+
+    import pandas as pd
+
+    if not blocks or any(b["rows"][0].count(b"\n") != b["n_lines"] for b in blocks):
+        return {}
+    widths = [len(b["header"].get("columns", ("", 0))[0].split()) for b in blocks]
+    if min(widths) == 0:
+        return {}
+    try:
+        frame = pd.read_csv(io.BytesIO(data), sep=" ", header=None, comment="#", engine="c",
+                            names=list(range(max(widths))), skip_blank_lines=True)
+        table = frame.to_numpy(dtype=float)
+    except (ValueError, TypeError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError,
+            OverflowError):
+        return {}
+    # rows per segment: its lines up to the last non-blank one (blank lines inside -> mismatch -> {})
+    rows = [b["rows"][0].rstrip().count(b"\n") + 1 for b in blocks]
+    if sum(rows) != table.shape[0]:
+        return {}
+    out, start = {}, 0
+    for b, n in zip(blocks, rows, strict=True):
+        out[id(b)] = table[start : start + n]
+        start += n
+    return out
+
+
 _JPK_HEIGHTS = ("height", "measuredHeight", "smoothedMeasuredHeight")
 
 
@@ -130,8 +164,9 @@ def parse_jpk_text(path, data: bytes | None = None, group=None, *, session=None)
         block_end = n if nxt < 0 else nxt
         if "segmentIndex" not in hdr and "columns" not in hdr:
             raise FormatError("data rows before any '# columns:' header", path=path, line=lineno)
-        blocks.append({"header": hdr, "rows": (data[pos:block_end], lineno)})
-        lineno += data.count(b"\n", pos, block_end) - 1
+        n_lines = data.count(b"\n", pos, block_end)
+        blocks.append({"header": hdr, "rows": (data[pos:block_end], lineno), "n_lines": n_lines})
+        lineno += n_lines - 1
         hdr = {k: v for k, v in hdr.items() if k not in ("columns", "units", "segment", "segmentIndex")}
         pos = block_end
     if not blocks:
@@ -144,6 +179,7 @@ def parse_jpk_text(path, data: bytes | None = None, group=None, *, session=None)
             curves.append({"index": index, "header": blk["header"], "segments": []})
         curves[-1]["segments"].append(blk)
 
+    tables = _jpk_tables_in_one_pass(data, blocks)
     raws = []
     for ci, c in enumerate(curves):
         heights, defls, segs, times = [], [], [], []
@@ -172,7 +208,11 @@ def parse_jpk_text(path, data: bytes | None = None, group=None, *, session=None)
                 raise FormatError("a segment lacks a height or vDeflection column", path=path,
                                   line=h["columns"][1], key="columns")
             block, first = sg["rows"]
-            arr = numeric_table(block, sep=" ", ncols=len(cols), path=path, first_line=first)
+            arr = tables.get(id(sg))
+            if arr is None or arr.shape[1] < len(cols) or np.isnan(arr[:, : len(cols)]).any():
+                arr = numeric_table(block, sep=" ", ncols=len(cols), path=path, first_line=first)
+            else:
+                arr = arr[:, : len(cols)]
             h_kind, h_fac = unit_factor(units[cols.index(hcol)])
             d_kind, d_fac = unit_factor(units[cols.index("vDeflection")])
             if h_kind != "m":
