@@ -235,8 +235,12 @@ def parse_rh_log(path, data: bytes | None = None, group=None) -> xr.Dataset:
     from ..units import to_si
 
     if data is None:
-        with open(path, "rb") as fh:
-            data = fh.read()
+        try:
+            with open(path, "rb") as fh:
+                data = fh.read()
+        except OSError as exc:
+            raise FormatError(f"cannot read the file ({exc.strerror})", path=path,
+                              hint="check its permissions (afmpipe only reads it)") from None
     nul = data.count(b"\x00")
     data = _clean_bytes(data)
     options = dict(getattr(group, "options", None) or {})
