@@ -490,8 +490,10 @@ def generate_session(
     rh_read = np.round(np.clip(rh_log_true + rng.normal(0, 0.1, t_log.size), 0, 100), 1)
     t_read = np.round(temp_log - 273.15 + rng.normal(0, 0.03, t_log.size), 1)
     lines = []
-    gap = (t_log > t_steps[3] + 100) & (t_log < t_steps[3] + 200)  # the PC missed ~100 s
-    dup = int(np.searchsorted(t_log, t_steps[6] + 300))
+    # the PC missed ~100 s after the 4th step, and wrote one record twice after the 7th (or the last)
+    t_gap, t_dup = t_steps[min(3, t_steps.size - 1)], t_steps[min(6, t_steps.size - 1)]
+    gap = (t_log > t_gap + 100) & (t_log < t_gap + 200)
+    dup = int(np.searchsorted(t_log, t_dup + 300))
     for i, ts in enumerate(t_log):
         if gap[i]:
             continue

@@ -149,3 +149,13 @@ def test_retract_curves_shapes_and_truth():
     for kind in KINDS:
         s = synth_retract_curves(1e-6, 256, 50, kind=kind, rng=1)
         assert np.isfinite(s.force).all()
+
+
+def test_few_setpoints_generate(tmp_path):
+    """A short humidity program (3 set points) is a valid experiment too."""
+    from afmpipe.ingest import read_session
+
+    truth = generate_session(tmp_path, seed=1, n_curves=20, n_samples=150, setpoints=(5.0, 50.0, 80.0))
+    curves = read_session(tmp_path).curves
+    assert curves.sizes["curve"] == 20
+    assert truth.rh_c_kelvin == pytest.approx(69.57, abs=0.01)
