@@ -38,6 +38,7 @@ def test_sigkill_at_every_instrumented_point_leaves_the_previous_store(tmp_path)
     for point in S.KILL_POINTS[:-1]:
         assert by_point[point]["outcome"] == "old", point
     assert by_point[S.KILL_POINTS[-1]]["outcome"] == "new"
+    assert by_point["first run, store: written, before the rename"]["outcome"] == "no store"
     # a dead writer's temporary is never the store, and the next run clears it
     assert by_point["store: temporary half-written"]["temporaries"] >= 1
     clean = by_point["clean run after the kills"]

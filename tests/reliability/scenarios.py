@@ -226,7 +226,12 @@ def _install(point: str, nth: int, delay: float) -> None:
         pipeline.extract_pulloff = during(pipeline.extract_pulloff)
     elif point == "fit: during the humidity-law fit":
         pipeline.fit_rh_law = during(pipeline.fit_rh_law)
-    elif point == "store: during the netCDF write":
+    elif point == "store: during the netCDF write":  # at the 5th variable xarray hands to netCDF4
+        from xarray.backends.netCDF4_ import NetCDF4DataStore
+
+        nth = 5
+        NetCDF4DataStore.prepare_variable = at_nth(NetCDF4DataStore.prepare_variable)
+    elif point == "store: a moment into the netCDF write":
         xr.DataTree.to_netcdf = during(xr.DataTree.to_netcdf)
     elif point == "store: temporary half-written":
         real = xr.DataTree.to_netcdf
@@ -252,6 +257,7 @@ KILL_POINTS = (
     "extract: during the pull-off extraction",
     "fit: during the humidity-law fit",
     "store: during the netCDF write",
+    "store: a moment into the netCDF write",
     "store: temporary half-written",
     "store: written, before the rename",
     "store: renamed, before the directory fsync",
@@ -319,6 +325,20 @@ def kill_at_points(work: Path, points: Iterable[str] = KILL_POINTS) -> Result:
     for point in points:
         status = _forked_run(st.session, st.store, lambda p=point: _install(p, nth=3, delay=0.05))
         _after_kill_keep(st, res, point, status, old_bytes)
+    # a first run (no previous store) killed in its write: no store appears, not a half one
+    first = st.store.with_name("first.nc")
+    for point in ("store: temporary half-written", "store: written, before the rename"):
+        status = _forked_run(st.session, first, lambda p=point: _install(p, nth=3, delay=0.05))
+        res.runs += 1
+        res.intact += int(not first.exists())
+        res.details.append(
+            {
+                "point": f"first run, {point}",
+                "status": status,
+                "outcome": "no store" if not first.exists() else "a store appeared",
+                "intact": not first.exists(),
+            }
+        )
     _finish(st, res)
     return res
 
@@ -747,11 +767,15 @@ def markup(work: Path) -> Result:
     first.write_text(text)
     bad_name = "curve_<img src=x onerror=alert(2)>.txt"
     (session / "curves" / bad_name).write_bytes(b"<b>not a curve</b>\n")
+    # a header value quoted in a rejection's reason (the report's rejected-files table)
+    bad_date = first.read_text().replace("# acquired: ", "# acquired: <script>alert(3)</script>", 1)
+    (session / "curves" / "curve_bad_date.txt").write_text(bad_date)
     raw = snapshot(session)
     r = run(session, work / "store.nc", work / "report", progress=False)
     html = r.report.read_text()
-    raw_hits = [s for s in (PAYLOAD, "<img src=x", "<b>not a curve") if s in html]
+    raw_hits = [s for s in (PAYLOAD, "<script>alert(3)", "<img src=x", "<b>not a curve") if s in html]
     escaped = {
+        "header value in a reason": "&lt;script&gt;alert(3)&lt;/script&gt;" in html,
         "session name": "evil &lt;script&gt;alert(1)&lt;/script&gt;" in html,
         "file name": "curve_&lt;img src=x onerror=alert(2)&gt;.txt" in html,
     }
