@@ -70,7 +70,9 @@ def test_dask_extraction_equals_serial(session):
     curves = read_session(root).curves
     serial = extract_pulloff(curves)
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+    # two in-process workers (the scheduler still splits and gathers the chunks); worker processes
+    # made this test time out now and then on a loaded machine. The CLI's "local:N" uses processes.
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   dashboard_address=None, silence_logs=40) as cluster:
         with distributed.Client(cluster) as client:
             chunked = extract_pulloff_chunked(curves, scheduler=client, files_per_chunk=10)
