@@ -216,6 +216,23 @@ def _fmt_row(r) -> str:
     )
 
 
+def _fast_blocks(imp: Mapping[str, np.ndarray], rtol: float):
+    """The fast integrator as ``impact sweep`` runs it: blocks of :data:`impact.sweep._DEFAULT_CHUNK`."""
+    from .fast import BatchResult
+    from .sweep import _DEFAULT_CHUNK
+
+    n = np.size(imp["v0"])
+    parts = [simulate_batch({k: v[a : a + _DEFAULT_CHUNK] for k, v in imp.items()}, rtol=rtol)
+             for a in range(0, n, _DEFAULT_CHUNK)]  # fmt: skip
+    cat = {}
+    for f in ("v0", "v1", "v2", "v3", "outcome_code", "mass", "closure", "nfev", "nsteps", "switches",
+              "duration_stage1", "duration_stage3"):  # fmt: skip
+        cat[f] = np.concatenate([getattr(p, f) for p in parts])
+    for f in ("works_stage1", "works_stage3"):
+        cat[f] = {k: np.concatenate([getattr(p, f)[k] for p in parts]) for k in parts[0].works_stage1}
+    return BatchResult(**cat, method="batch", rtol=rtol)
+
+
 def _pick(rows, method, target) -> dict[str, Any] | None:
     ok = [r for r in rows if r["method"] == method and r["error"] <= target]
     return max(ok, key=lambda r: r["rtol"]) if ok else None
@@ -251,11 +268,13 @@ def headline(
 
     def run_fast():
         w, c = time.perf_counter(), time.process_time()
-        res = simulate_batch(full, rtol=fast["rtol"])
+        res = _fast_blocks(full, fast["rtol"])
         fast_wall.append(time.perf_counter() - w)
         fast_cpu.append(time.process_time() - c)
-        log(f"fast batch integrator, rtol {fast['rtol']:g}: {n} impacts in {fast_wall[-1]:.2f} s "
-            f"(cpu {fast_cpu[-1]:.2f} s)")  # fmt: skip
+        log(
+            f"fast batch integrator (blocks of 4096, as impact sweep runs), rtol {fast['rtol']:g}: "
+            f"{n} impacts in {fast_wall[-1]:.2f} s (cpu {fast_cpu[-1]:.2f} s)"
+        )
         return res
 
     res_fast = run_fast()

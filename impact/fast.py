@@ -358,8 +358,7 @@ def _keep(mask, *arrays):
 def _dense(Q, x):
     """``sum_k Q[..., k] x^(k+1)`` (scipy's ``RkDenseOutput`` without ``y_old`` and ``h``)."""
     x = np.asarray(x, dtype=float)
-    powers = np.stack([x, x * x, x**3, x**4], axis=-1)  # (nc, 4)
-    return np.einsum("snk,nk->sn", Q, powers)
+    return x * (Q[..., 0] + x * (Q[..., 1] + x * (Q[..., 2] + x * Q[..., 3])))  # Horner
 
 
 register_backend("batch", BatchBackend())
