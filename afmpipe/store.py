@@ -199,8 +199,12 @@ def store_lock(path: str | os.PathLike[str]) -> Iterator[None]:
     """
     path = Path(path)
     lock_path = path.with_name(path.name + ".lock")
-    lock_path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        lock_path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise StoreError(f"cannot create the store's lock file {lock_path.name} ({exc.strerror})", path=path,
+                         hint="choose a --store path in a folder you can write") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -280,7 +284,11 @@ def write_groups(
         If the existing file is not a store, or the write fails (the old file is then unchanged).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StoreError(f"cannot create the store's folder ({exc.strerror})", path=path,
+                         hint="choose a --store path in a folder you can write") from None
     prov = provenance(parameters, inputs)
     new = {_normalize_group(g): ds for g, ds in groups.items()}
     drop = tuple(_normalize_group(g) for g in remove)
@@ -299,7 +307,11 @@ def write_groups(
             nodes[g] = ds
         root = xr.Dataset(attrs={"title": "afmpipe study store", "Conventions": "CF-1.10"})
         tree = xr.DataTree.from_dict({"/": root, **dict(sorted(nodes.items()))})
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        except OSError as exc:
+            raise StoreError(f"cannot create a temporary file beside the store ({exc.strerror})", path=path,
+                             hint="choose a --store path in a folder you can write") from None
         os.close(fd)
         try:
             tree.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
