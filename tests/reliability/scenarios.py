@@ -994,6 +994,8 @@ def unreadable_file(work: Path) -> Result:
         log = session / "rh" / "vaisala.log"
         (session / "rh" / "second.log").write_bytes(log.read_bytes())
         (session / "rh" / "second.log").chmod(0)
+        (base / "readonly").mkdir()
+        (base / "readonly").chmod(0o555)
         out = base / "out"
         out.mkdir()
         out.chmod(0o777)
@@ -1023,6 +1025,13 @@ def unreadable_file(work: Path) -> Result:
                     "curves": int(r.curves.sizes["curve"]),
                     "files": sorted(set(r.curves["file"].values.astype(str))),
                 }
+                try:  # a store in a folder nobody may write: a StoreError, not an OSError traceback
+                    _run(session, base / "readonly" / "store.nc")
+                    report["readonly_store"] = "written?!"
+                except AfmpipeError as exc:
+                    report["readonly_store"] = f"{type(exc).__name__}: {exc.one_line()}"
+                except Exception as exc:  # noqa: BLE001 - what the user would see as a traceback
+                    report["readonly_store"] = f"uncaught {type(exc).__name__}: {exc}"
             except BaseException as exc:  # noqa: BLE001 - reported to the parent
                 report = {"crash": f"{type(exc).__name__}: {exc}"}
             os.write(wfd, json.dumps(report).encode())
@@ -1042,6 +1051,7 @@ def unreadable_file(work: Path) -> Result:
             and rel not in report.get("files", [rel])
             and set(rejected) == {rel, "rh/second.log"}
         )
+        ok = ok and str(report.get("readonly_store", "")).startswith("StoreError")
         for r in (rel, "rh/second.log"):
             ok = (
                 ok
