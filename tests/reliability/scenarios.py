@@ -856,6 +856,12 @@ def malformed_corpus(work: Path) -> Result:
         code = main(["run", str(session), "--store", str(store), "--no-report"])
     stderr = err.getvalue()
     vals2 = store_values(store)
+    # --strict stops at the first rejected file: exit 2, one line, the store as it was
+    before = file_sha(store)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        strict = main(["run", str(session), "--store", str(store), "--no-report", "--strict"])
+    strict_ok = strict == 2 and err.getvalue().count("\n") == 1 and file_sha(store) == before
     n1, n2 = vals[f"{QS}/curves/f_crit"].size, vals2[f"{QS}/curves/f_crit"].size
     res.details.append(
         {
@@ -864,6 +870,8 @@ def malformed_corpus(work: Path) -> Result:
             "stderr_rejected_lines": stderr.count("afmpipe: rejected:"),
             "curves_first_run": n1,
             "curves_second_run": n2,
+            "strict_exit": strict,
+            "strict_ok": strict_ok,
         }
     )
     # nothing lost: every good curve, with every value of the clean run, after both runs. The extra RH
@@ -880,7 +888,9 @@ def malformed_corpus(work: Path) -> Result:
     n_kinds = len(cases)
     res.fault = f"malformed corpus ({n_kinds} kinds)"
     res.runs = 2
-    res.intact = int(n_ok == n_kinds and lost == 0) + int(code == 1 and "Traceback" not in stderr)
+    res.intact = int(n_ok == n_kinds and lost == 0) + int(
+        code == 1 and "Traceback" not in stderr and strict_ok
+    )
     res.lost = lost
     res.raw_unchanged = not changed_files(raw, snapshot(session))
     for d in res.details:
@@ -979,7 +989,7 @@ def unreadable_file(work: Path) -> Result:
     bits do not stop reads, so the run is made in a forked child that drops to uid/gid nobody."""
     from afmpipe.errors import AfmpipeError
 
-    res = Result("unreadable file (chmod 000)")
+    res = Result("unreadable curve file and RH log (chmod 000), read-only store folder")
     base = Path(tempfile.mkdtemp(prefix="afmpipe-unreadable-", dir="/tmp"))
     try:
         base.chmod(0o755)
