@@ -657,7 +657,8 @@ def write_bomb(path: Path, kind: str, size_mb: int = 512) -> Path:
 
         path.write_bytes(_patched_sizes(zip_bytes({"header.properties": b"\x00" * 65536}), 0xFFFFFF00))
         return path
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+    level = 9 if size_mb >= 1024 else 1  # 4 GB -> ~4 MB at level 9 (30 s to make); 256 MB -> 1 MB fast
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
         for name, blob in members.items():
             if name == target:
                 with zf.open(name, "w", force_zip64=True) as fh:
