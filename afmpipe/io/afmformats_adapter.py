@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import FormatError, MetadataError
 from ._dataset import RawCurve
-from ._util import check_zip_members, guard
+from ._util import ZIP_MAX_MEMBER, ZIP_MAX_RATIO, check_zip_members, guard
 
 __all__ = ["parse_afmformats", "sniff_jpk", "sniff_ibw", "sniff_hdf5", "sniff_tab", "AFMFORMATS_ERRORS"]
 
@@ -202,6 +202,31 @@ def _check_si(values: np.ndarray, name: str, limit: float, unit: str, path: Path
         )
 
 
+def _check_hdf5_sizes(path: Path) -> None:
+    """Refuse an HDF5 "bomb" before afmformats reads whole datasets into memory: a dataset declaring
+    more than ZIP_MAX_MEMBER bytes, or (above 1 MiB) over ZIP_MAX_RATIO times the file's size (unwritten
+    chunks of a huge dataset cost nothing on disk)."""
+    import h5py
+
+    size = max(path.stat().st_size, 1)
+    big: list[tuple[int, str]] = []
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset):
+            big.append((int(obj.size) * obj.dtype.itemsize, name))
+
+    try:
+        with h5py.File(path, "r") as h5:
+            h5.visititems(visit)
+    except (OSError, ValueError, KeyError, RuntimeError):
+        return  # not readable as HDF5: afmformats says so
+    for nbytes, name in sorted(big, reverse=True)[:1]:
+        if nbytes > ZIP_MAX_MEMBER or (nbytes > (1 << 20) and nbytes / size > ZIP_MAX_RATIO):
+            raise FormatError(f"dataset {name} declares {nbytes} bytes in a {size}-byte file: refused as a "
+                              "decompression bomb or a damaged file", path=path,
+                              hint="re-export the file")
+
+
 @guard
 def parse_afmformats(path, data: bytes | None = None, group=None, *, session=None) -> list[RawCurve]:
     """Read a file through afmformats and fix what it gets wrong (see the module docstring).
@@ -238,6 +263,10 @@ def parse_afmformats(path, data: bytes | None = None, group=None, *, session=Non
         if not has_header:
             raise FormatError("the JPK archive has no header.properties (its metadata)", path=path,
                               hint="the file is incomplete or not a JPK export; re-export it")
+    with open(path, "rb") as fh:
+        is_hdf5 = sniff_hdf5(fh.read(8), "")
+    if is_hdf5:
+        _check_hdf5_sizes(path)
     probe = getattr(session, "probe", None)
     manifest = {
         "spring constant": getattr(probe, "spring_constant", None),
