@@ -652,6 +652,17 @@ def write_bomb(path: Path, kind: str, size_mb: int = 512) -> Path:
     (deflate, ~1000:1); ``declared``: a tiny archive whose member declares ~4 GB."""
     members = jpk_skeleton()
     target = "segments/0/channels/vDeflection.dat"
+    if kind == "hdf5":  # afmformats' layout; unwritten gzip chunks of 1e8 samples cost nothing on disk
+        import h5py
+
+        n = size_mb * (1 << 20) // 8
+        with h5py.File(path, "w") as h5:
+            g = h5.create_group("0")
+            for name, dt in (("force", "f8"), ("height (piezo)", "f8"), ("time", "f8"), ("segment", "u1")):
+                g.create_dataset(
+                    name, shape=(n,), dtype=dt, chunks=(1 << 18,), compression="gzip", fillvalue=0
+                )
+        return path
     if kind == "declared":
         from .corpus import zip_bytes
 
@@ -697,9 +708,13 @@ print(json.dumps(out))
 def zip_bomb(work: Path, size_mb: int = 512, max_mb: float = 200.0, max_s: float = 10.0) -> Result:
     """JPK zip bombs read in a subprocess: rejected with a specific error, in bounded time and memory;
     also inside a session: rejected, the run goes on, the good curves all there."""
-    res = Result(f"JPK zip bomb (4 GB declared; {size_mb} MB of zeros)")
+    res = Result(f"JPK zip bomb (4 GB declared; {size_mb} MB of zeros), HDF5 bomb")
     work.mkdir(parents=True, exist_ok=True)
-    for kind, name in (("declared", "declared.jpk-force"), ("compressible", "zeros.jpk-force")):
+    for kind, name in (
+        ("declared", "declared.jpk-force"),
+        ("compressible", "zeros.jpk-force"),
+        ("hdf5", "bomb.h5"),
+    ):
         p = write_bomb(work / name, kind, size_mb)
         proc = subprocess.run([PY, "-c", PROBE, str(p)], capture_output=True, text=True, timeout=120)
         try:
@@ -714,7 +729,7 @@ def zip_bomb(work: Path, size_mb: int = 512, max_mb: float = 200.0, max_s: float
         out.update({"file": name, "file_bytes": p.stat().st_size})
         ok = (
             out["error"] in ("FormatError",)
-            and "zip bomb" in out.get("message", "")
+            and "bomb" in out.get("message", "")
             and out["seconds"] < max_s
             and 0 <= out["rss_growth_mb"] < max_mb
         )
@@ -732,6 +747,7 @@ def zip_bomb(work: Path, size_mb: int = 512, max_mb: float = 200.0, max_s: float
     ref = store_values(store)
     shutil.copy2(work / "zeros.jpk-force", session / "curves" / "zeros.jpk-force")
     shutil.copy2(work / "declared.jpk-force", session / "curves" / "declared.jpk-force")
+    shutil.copy2(work / "bomb.h5", session / "curves" / "bomb.h5")
     r = _run(session, store)
     vals = store_values(store)
     rejected = dict(
@@ -742,7 +758,7 @@ def zip_bomb(work: Path, size_mb: int = 512, max_mb: float = 200.0, max_s: float
     )
     res.runs += 1
     ok = (
-        set(rejected) == {"curves/zeros.jpk-force", "curves/declared.jpk-force"}
+        set(rejected) == {"curves/zeros.jpk-force", "curves/declared.jpk-force", "curves/bomb.h5"}
         and lost == 0
         and r.curves.sizes["curve"] == good.curves.sizes["curve"]
     )
