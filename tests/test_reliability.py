@@ -48,7 +48,8 @@ def test_sigkill_at_every_instrumented_point_leaves_the_previous_store(tmp_path)
 def test_sigkill_at_random_moments(tmp_path):
     res = S.kill_at_random(tmp_path, n=4, seed=0)
     _intact(res)
-    assert all(d["status"] == -9 for d in res.details if "status" in d)
+    status = [d["status"] for d in res.details if "status" in d]
+    assert set(status) <= {-9, 0} and -9 in status, status  # killed (or, on a fast day, finished first)
 
 
 def test_sigkill_of_the_cli_at_a_random_moment(tmp_path):
