@@ -345,6 +345,9 @@ def kill_at_points(work: Path, points: Iterable[str] = KILL_POINTS) -> Result:
 
 def _after_kill_keep(st: _Stage, res: Result, label: str, status: int, old_bytes: bytes) -> None:
     intact, lost, outcome = _judge(st.store, st.old_sha, st.old_vals, st.new_vals)
+    if status not in (-signal.SIGKILL, 0):  # the run crashed (3) or hung (-999): a bug, whatever the store
+        intact = False
+        res.notes.append(f"{label}: the run ended with status {status}, not by the kill")
     res.runs += 1
     res.intact += int(intact)
     res.lost += lost
