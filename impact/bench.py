@@ -285,7 +285,11 @@ def headline(
         )
         base_wall += time.perf_counter() - w
         base_cpu += time.process_time() - c
-        log(f"solve_ivp(RK45) loop, rtol {base['rtol']:g}: {half.size} impacts, {base_wall:.1f} s so far")
+        done_n = sum(np.size(r.v0) for r in base_parts)
+        log(
+            f"solve_ivp(RK45) loop, rtol {base['rtol']:g}: {done_n} of {loop_idx.size} impacts, "
+            f"{base_wall:.1f} s so far"
+        )
         run_fast()
     res_base_v3 = np.concatenate([r.v3 for r in base_parts])
     res_base_outcome = np.concatenate([r.outcome for r in base_parts])
