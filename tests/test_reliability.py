@@ -103,8 +103,8 @@ def test_adding_files_adds_only_their_curves(tmp_path):
 def test_zip_bomb_rejected_in_bounded_time_and_memory(tmp_path):
     res = S.zip_bomb(tmp_path, size_mb=256, max_mb=200.0, max_s=10.0)
     _intact(res)
-    bombs = res.details[:3]
-    assert [d["file"] for d in bombs] == ["declared.jpk-force", "zeros.jpk-force", "bomb.h5"]
+    bombs = res.details[:4]
+    assert [d["file"] for d in bombs] == ["declared.jpk-force", "zeros.jpk-force", "bomb.h5", "map.zip"]
     for d in bombs:
         assert d["error"] == "FormatError" and "bomb" in d["message"], d
         assert d["file_bytes"] < 3_000_000  # a tiny file...

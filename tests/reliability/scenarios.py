@@ -666,6 +666,13 @@ def write_bomb(path: Path, kind: str, size_mb: int = 512) -> Path:
                     name, shape=(n,), dtype=dt, chunks=(1 << 18,), compression="gzip", fillvalue=0
                 )
         return path
+    if kind == "map-zip":  # the generic zip reader (AFM Workshop maps): one CSV member of zeros
+        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+            with zf.open("point_0001.csv", "w", force_zip64=True) as fh:
+                chunk = b"0" * (1 << 20)
+                for _ in range(min(size_mb, 512)):
+                    fh.write(chunk)
+        return path
     if kind == "declared":
         from .corpus import zip_bytes
 
@@ -711,12 +718,13 @@ print(json.dumps(out))
 def zip_bomb(work: Path, size_mb: int = 512, max_mb: float = 200.0, max_s: float = 10.0) -> Result:
     """JPK zip bombs read in a subprocess: rejected with a specific error, in bounded time and memory;
     also inside a session: rejected, the run goes on, the good curves all there."""
-    res = Result(f"JPK zip bomb (4 GB declared; {size_mb} MB of zeros), HDF5 bomb")
+    res = Result(f"zip bombs (JPK: 4 GB declared, {size_mb} MB of zeros; map zip), HDF5 bomb")
     work.mkdir(parents=True, exist_ok=True)
     for kind, name in (
         ("declared", "declared.jpk-force"),
         ("compressible", "zeros.jpk-force"),
         ("hdf5", "bomb.h5"),
+        ("map-zip", "map.zip"),
     ):
         p = write_bomb(work / name, kind, size_mb)
         proc = subprocess.run([PY, "-c", PROBE, str(p)], capture_output=True, text=True, timeout=120)
@@ -751,6 +759,7 @@ def zip_bomb(work: Path, size_mb: int = 512, max_mb: float = 200.0, max_s: float
     shutil.copy2(work / "zeros.jpk-force", session / "curves" / "zeros.jpk-force")
     shutil.copy2(work / "declared.jpk-force", session / "curves" / "declared.jpk-force")
     shutil.copy2(work / "bomb.h5", session / "curves" / "bomb.h5")
+    shutil.copy2(work / "map.zip", session / "curves" / "map.zip")
     r = _run(session, store)
     vals = store_values(store)
     rejected = dict(
@@ -761,7 +770,8 @@ def zip_bomb(work: Path, size_mb: int = 512, max_mb: float = 200.0, max_s: float
     )
     res.runs += 1
     ok = (
-        set(rejected) == {"curves/zeros.jpk-force", "curves/declared.jpk-force", "curves/bomb.h5"}
+        set(rejected)
+        == {"curves/zeros.jpk-force", "curves/declared.jpk-force", "curves/bomb.h5", "curves/map.zip"}
         and lost == 0
         and r.curves.sizes["curve"] == good.curves.sizes["curve"]
     )
