@@ -317,6 +317,8 @@ def write_groups(
             tree.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
             with open(tmp, "rb+") as fh:
                 os.fsync(fh.fileno())
+            # mkstemp makes the file 0600; a store keeps the mode it had, or gets the umask's default
+            os.chmod(tmp, _store_mode(path))
             os.replace(tmp, path)
             _fsync_dir(path.parent)
         except Exception as exc:
@@ -328,6 +330,16 @@ def write_groups(
                 f"writing the store failed ({exc}); the previous file is unchanged", path=path
             ) from exc
     _remove_stale_temporaries(path)
+
+
+def _store_mode(path: Path) -> int:
+    """The permission bits for a (re)written store: the old file's, else 0666 less the umask."""
+    try:
+        return os.stat(path).st_mode & 0o777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
 
 
 def _remove_stale_temporaries(path: Path) -> None:

@@ -221,3 +221,16 @@ def test_sigkill_at_random_moments(tmp_path):
         else:
             assert tree["impact/big"]["x"].shape == (400, 2000)
     assert False in outcomes  # at least one kill landed before the rename
+
+
+def test_store_mode_follows_umask_and_is_kept(tmp_path):
+    p = tmp_path / "s.nc"
+    old = os.umask(0o022)
+    try:
+        write_group(p, "/impact/a", big_ds())
+        assert os.stat(p).st_mode & 0o777 == 0o644  # not mkstemp's 0600
+        os.chmod(p, 0o640)
+        write_group(p, "/impact/b", big_ds())
+        assert os.stat(p).st_mode & 0o777 == 0o640
+    finally:
+        os.umask(old)
