@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from afmpipe.cluster import dask_client
 from afmpipe.materials import Liquid
 
 from . import budget
@@ -235,27 +236,6 @@ def solve_block(
     }
 
 
-def _client(scheduler: str | Any):
-    """A ``distributed.Client`` for ``"local:N"``, an address, or a Client/LocalCluster passed in;
-    returns (client, things to close)."""
-    from distributed import Client, LocalCluster
-
-    if not isinstance(scheduler, str):
-        if isinstance(scheduler, Client):
-            return scheduler, []
-        client = Client(scheduler)
-        return client, [client]
-    if scheduler.startswith("local"):
-        n = int(scheduler.partition(":")[2] or os.cpu_count() or 1)
-        cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
-        )
-        client = Client(cluster)
-        return client, [client, cluster]
-    client = Client(scheduler)
-    return client, [client]
-
-
 def sweep(
     base: Scene | Mapping[str, Any] | None = None,
     *,
@@ -311,8 +291,7 @@ def sweep(
             _put(out, a, b, solve_block(grid.block(a, b), **kw))
             bar(b - a)
     else:
-        client, closers = _client(scheduler)
-        try:
+        with dask_client(scheduler) as client:
             from distributed import as_completed
 
             # a bounded window of blocks in flight: inputs are made only when a block is submitted
@@ -339,9 +318,6 @@ def sweep(
                 submit_next()
                 for new in set(futures) - before:
                     pending.add(new)
-        finally:
-            for c in closers:
-                c.close()
     bar(None)
     seconds = time.perf_counter() - t0
     dims = grid.names
