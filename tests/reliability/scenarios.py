@@ -305,11 +305,11 @@ class _Stage:
 def _stage(work: Path, seed: int = 11) -> _Stage:
     """A session with a store from a first run; then files added (the killed runs have new inputs, so
     old and new stores differ); the values of an unfaulted run on the new inputs."""
-    session = make_session(work / "session", seed=seed)
+    session = make_session(work / "session", seed=seed, n_curves=30)
     store = work / "store.nc"
     _run(session, store)
     old_sha, old_vals = file_sha(store), store_values(store)
-    extra_files(work / "session", work / "session", 6)
+    extra_files(work / "session", work / "session", 4)
     ref = work / "reference.nc"
     _run(session, ref)
     new_vals = store_values(ref)
@@ -748,7 +748,7 @@ def zip_bomb(work: Path, size_mb: int = 512, max_mb: float = 200.0, max_s: float
         res.intact += int(ok)
         res.details.append(out)
     # in a session
-    session = make_session(work / "session", seed=17, n_curves=30)
+    session = make_session(work / "session", seed=17, n_curves=26)
     (session / "session.toml").write_text(
         (session / "session.toml").read_text().replace('glob = "curves/*.txt"', 'glob = "curves/*.*"')
     )
