@@ -42,16 +42,12 @@ from . import model
 from .forces import FORCES, TINY, WORK_TERMS
 from .model import (
     IMPACT_KEYS,
-    INERTIAL,
-    LUBRICATION,
     N_STATE,
-    SLIDING,
     STAGE_EVENTS,
     choose_regime,
-    force_parts,
     initial_state,
+    next_regime,
     rhs,
-    sliding_alpha,
     stage_params,
     state_scales,
 )
@@ -362,29 +358,6 @@ def _dense(Q, x):
 
 
 register_backend("batch", BatchBackend())
-
-
-def next_regime(y: np.ndarray, p: Mapping[str, Any]) -> np.ndarray:
-    """The regime after a regime-exit event, vectorised: the rule of :func:`impact.model.simulate`.
-
-    From sliding: lubrication if the Filippov weight left [0, 1] above (``alpha >= 1/2``), else
-    inertial. From a pure regime, on the surface Re_f = 1: the other regime if its field leaves the
-    surface on its own side, else sliding.
-    """
-    old = np.asarray(p["regime"], dtype=float)
-    h, v = y[0], y[1]
-    parts = force_parts(h, v, p)
-    a_s = -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
-    a_lub = (parts["other"] + parts["lub"]) / parts["m_eff"]
-    a_in = (parts["other"] + parts["inertial"]) / parts["m_eff"]
-    lub_ok, in_ok = model._dS_sign_ok(h, v, a_lub, a_in, a_s)
-    from_inertial = np.where(lub_ok, LUBRICATION, SLIDING)
-    from_lubrication = np.where(in_ok, INERTIAL, SLIDING)
-    new = np.where(old == INERTIAL, from_inertial, from_lubrication)
-    if np.any(old == SLIDING):
-        alpha = sliding_alpha(0.0, y, p)
-        new = np.where(old == SLIDING, np.where(alpha >= 0.5, LUBRICATION, INERTIAL), new)
-    return np.asarray(new, dtype=float)
 
 
 @dataclass

@@ -79,6 +79,7 @@ __all__ = [
     "ev_rupture",
     "ev_captured",
     "ev_regime_exit",
+    "next_regime",
     "STAGE_EVENTS",
     "state_scales",
     "initial_state",
@@ -288,6 +289,30 @@ def ev_regime_exit(t, y, p):
 STAGE_EVENTS = {1: (ev_wall, ev_stall, ev_regime_exit), 3: (ev_rupture, ev_captured, ev_regime_exit)}
 
 
+def next_regime(y: np.ndarray, p: Mapping[str, Any]) -> np.ndarray:
+    """The regime after a regime-exit event, vectorised; both drivers use it (:func:`simulate`,
+    :func:`impact.fast.simulate_batch`).
+
+    From sliding: lubrication if the Filippov weight left [0, 1] above (``alpha >= 1/2``), else
+    inertial. From a pure regime, on the surface Re_f = 1: the other regime if its field leaves the
+    surface on its own side, else sliding.
+    """
+    old = np.asarray(p["regime"], dtype=float)
+    h, v = y[0], y[1]
+    parts = force_parts(h, v, p)
+    a_s = -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
+    a_lub = (parts["other"] + parts["lub"]) / parts["m_eff"]
+    a_in = (parts["other"] + parts["inertial"]) / parts["m_eff"]
+    lub_ok, in_ok = _dS_sign_ok(h, v, a_lub, a_in, a_s)
+    from_inertial = np.where(lub_ok, LUBRICATION, SLIDING)
+    from_lubrication = np.where(in_ok, INERTIAL, SLIDING)
+    new = np.where(old == INERTIAL, from_inertial, from_lubrication)
+    if np.any(old == SLIDING):
+        alpha = sliding_alpha(0.0, y, p)
+        new = np.where(old == SLIDING, np.where(alpha >= 0.5, LUBRICATION, INERTIAL), new)
+    return np.asarray(new, dtype=float)
+
+
 def state_scales(impact: Mapping[str, Any]) -> np.ndarray:
     """Typical magnitude of each state component (length, speed, energy), shape ``(N_STATE, ...)``:
     multiply by a relative tolerance to get an absolute one."""
@@ -463,20 +488,7 @@ def simulate(
                 return y[:, 0], name, t, ""
             counters["switches"] += 1
             old = p["regime"]
-            if np.all(old == SLIDING):
-                alpha = sliding_alpha(t, y, p)
-                new = np.where(alpha >= 0.5, LUBRICATION, INERTIAL)
-            else:
-                # on the surface Re_f = 1: the new regime is the one whose field leaves the surface on
-                # its own side; if it would come straight back, both fields push onto it: slide
-                parts = force_parts(y[0], y[1], p)
-                a_s = -(y[1] ** 2) / (2.0 * np.maximum(y[0], fl.GAP_FLOOR))
-                a_lub = (parts["other"] + parts["lub"]) / parts["m_eff"]
-                a_in = (parts["other"] + parts["inertial"]) / parts["m_eff"]
-                lub_ok, in_ok = _dS_sign_ok(y[0], y[1], a_lub, a_in, a_s)
-                from_inertial = np.where(lub_ok, LUBRICATION, SLIDING)
-                from_lubrication = np.where(in_ok, INERTIAL, SLIDING)
-                new = np.where(old == INERTIAL, from_inertial, from_lubrication)
+            new = next_regime(y, p)
             p["regime"] = np.asarray(new, dtype=float).reshape(np.shape(old))
             regimes.append((stage, t, float(y[0, 0]), float(p["regime"][0])))
         return y[:, 0], "step_limit", t, f"more than {max_switches} regime switches"
