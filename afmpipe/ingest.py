@@ -378,11 +378,12 @@ def ingest_session(
     StoreError
         If the store exists but cannot be read or written.
     """
-    from .store import write_groups
+    from .store import store_lock, write_groups
 
     sess = session if isinstance(session, Session) else read_manifest(session)
-    reuse, fingerprint = stored_force_curves(store_path)
-    result = read_session(sess, strict=strict, reuse=reuse, reuse_fingerprint=fingerprint,
-                          on_reject=on_reject, progress=progress)
-    write_groups(store_path, store_groups(result), parameters=sess.parameters(), inputs=result.inputs)
+    with store_lock(store_path):  # a second writer is refused before any file is read
+        reuse, fingerprint = stored_force_curves(store_path)
+        result = read_session(sess, strict=strict, reuse=reuse, reuse_fingerprint=fingerprint,
+                              on_reject=on_reject, progress=progress)
+        write_groups(store_path, store_groups(result), parameters=sess.parameters(), inputs=result.inputs)
     return result

@@ -173,12 +173,30 @@ def run(
     ManifestError
         If the manifest is missing or malformed (nothing is written).
     StoreLockedError
-        If another process is writing the store (nothing is written).
+        If another process is writing the store: raised at once, before any work (nothing is
+        written).
     """
-    from .store import write_groups
+    from .store import store_lock
 
     sess = session if isinstance(session, Session) else read_manifest(session)
     store = Path(store)
+    # held for the whole run: a second run on this store is refused before it does any work
+    with store_lock(store):
+        result = _run_locked(sess, store, method=method, strict=strict, scheduler=scheduler,
+                             fit_options=fit_options, on_reject=on_reject, progress=progress)
+    if report:
+        from .report import write_report
+
+        out = Path(report_dir) if report_dir is not None else store.resolve().parent / "report"
+        result.report = write_report(store, out, title=f"afmpipe report: {sess.name}")
+    return result
+
+
+def _run_locked(sess: Session, store: Path, *, method, strict, scheduler, fit_options, on_reject,
+                progress) -> RunResult:
+    """The steps of :func:`run` under the store's lock: compute every group, write them once."""
+    from .store import write_groups
+
     reuse, fingerprint = stored_force_curves(store)
     ingest = read_session(sess, strict=strict, reuse=reuse, reuse_fingerprint=fingerprint,
                           on_reject=on_reject, progress=progress)
@@ -204,10 +222,4 @@ def run(
     params = {**sess.parameters(), "pulloff_method": method}
     write_groups(store, groups, parameters=params, inputs=ingest.inputs, remove=remove)
 
-    result = RunResult(ingest=ingest, curves=curves, law=law, law_error=law_error, store=store)
-    if report:
-        from .report import write_report
-
-        out = Path(report_dir) if report_dir is not None else store.resolve().parent / "report"
-        result.report = write_report(store, out, title=f"afmpipe report: {sess.name}")
-    return result
+    return RunResult(ingest=ingest, curves=curves, law=law, law_error=law_error, store=store)

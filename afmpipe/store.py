@@ -188,9 +188,16 @@ def _prepare(ds: xr.Dataset, group: str) -> xr.Dataset:
     return ds
 
 
+#: Locks this process holds: (pid, lock file) -> depth.
+_HELD: dict[tuple[int, str], int] = {}
+
+
 @contextlib.contextmanager
 def store_lock(path: str | os.PathLike[str]) -> Iterator[None]:
     """Hold the store's exclusive writer lock (``<path>.lock``), or raise at once.
+
+    Re-entrant within one process: a pipeline holds it for its whole run (so a second run is
+    refused before it does any work) and the writes inside take it again at no cost.
 
     Raises
     ------
@@ -199,6 +206,14 @@ def store_lock(path: str | os.PathLike[str]) -> Iterator[None]:
     """
     path = Path(path)
     lock_path = path.with_name(path.name + ".lock")
+    key = (os.getpid(), str(lock_path.resolve()))  # the pid: a forked child does not own it
+    if _HELD.get(key):
+        _HELD[key] += 1
+        try:
+            yield
+        finally:
+            _HELD[key] -= 1
+        return
     try:
         lock_path.parent.mkdir(parents=True, exist_ok=True)
         fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -219,7 +234,11 @@ def store_lock(path: str | os.PathLike[str]) -> Iterator[None]:
             ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} since {datetime.now(UTC):%Y-%m-%d %H:%M:%SZ}".encode(), 0)
-        yield
+        _HELD[key] = 1
+        try:
+            yield
+        finally:
+            del _HELD[key]
     finally:
         os.close(fd)  # closing releases the flock; a killed process releases it too
 

@@ -97,3 +97,31 @@ def test_bad_manifest_leaves_store(tmp_path, capsys):
     assert main(["run", str(tmp_path / "sess"), "--store", str(store)]) == 2
     assert "probe.diameter" in capsys.readouterr().err
     assert store.read_bytes() == before
+
+
+def test_second_run_is_refused_before_any_work(session, tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    from afmpipe import pipeline
+    from afmpipe.errors import StoreLockedError
+
+    root, _ = session
+    store = tmp_path / "s.nc"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time\nfrom afmpipe.store import store_lock\n"
+         f"with store_lock({str(store)!r}):\n    print('held', flush=True)\n    time.sleep(30)\n"],
+        stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+
+        def must_not_read(*args, **kwargs):
+            raise AssertionError("the session was read although the store is locked")
+
+        monkeypatch.setattr(pipeline, "read_session", must_not_read)
+        with pytest.raises(StoreLockedError, match=f"pid {holder.pid}"):
+            run(root, store, report=False)
+    finally:
+        holder.kill()
+        holder.wait()

@@ -234,3 +234,18 @@ def test_store_mode_follows_umask_and_is_kept(tmp_path):
         assert os.stat(p).st_mode & 0o777 == 0o640
     finally:
         os.umask(old)
+
+
+def test_lock_is_reentrant_in_one_process_only(tmp_path):
+    p = tmp_path / "s.nc"
+    with store_lock(p):
+        write_group(p, "/impact/a", big_ds())  # the pipeline holds the lock around its own writes
+        with store_lock(p):
+            pass
+        child = subprocess.run(
+            [sys.executable, "-c", f"from afmpipe.store import write_group; import xarray as xr; "
+             f"write_group({str(p)!r}, '/impact/b', xr.Dataset())"],
+            capture_output=True, text=True,
+        )
+        assert child.returncode != 0 and "StoreLockedError" in child.stderr
+    write_group(p, "/impact/b", big_ds())
