@@ -36,6 +36,8 @@ __all__ = ["write_report", "load_report_inputs", "rh_law_summary", "REPORT_NAME"
 
 REPORT_NAME = "report.html"
 SUMMARY_NAME = "summary.json"
+#: Every file a report can hold (the figures are written only when their data are present).
+_REPORT_FILES = {REPORT_NAME, SUMMARY_NAME, "fcrit_vs_rh.png", "rh_log.png", "example_curves.png"}
 _GROUPS = ("curves", "rh_log", "rh_law", "force_curves", "rejected")
 
 
@@ -541,7 +543,7 @@ text-align:left;vertical-align:top}th{background:#f2f2f2}img{max-width:100%;bord
 """
 
 
-def write_report(
+def _write_report_into(
     source: str | os.PathLike[str] | Mapping[str, Any] | xr.DataTree,
     out_dir: str | os.PathLike[str],
     *,
@@ -549,31 +551,11 @@ def write_report(
     n_examples: int = 4,
     max_rows: int = 200,
 ) -> Path:
-    """Write ``report.html`` (figures embedded), the PNGs and ``summary.json`` into ``out_dir``.
-
-    Parameters
-    ----------
-    source
-        A store path, a DataTree, or a mapping of groups (see :func:`load_report_inputs`).
-    out_dir
-        Folder for the report (created).
-    title
-        Report title (default: from the store path or "afmpipe report").
-    n_examples
-        Example curves shown.
-    max_rows
-        Rows listed per table of flagged curves / rejected files (all are counted).
-
-    Returns
-    -------
-    Path
-        The HTML file.
-    """
+    """Write the report's files into ``out_dir`` (see :func:`write_report`)."""
     from . import __version__
 
     inp = load_report_inputs(source)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     curves, law, rh_log, fc, rejected = (
         inp[k] for k in ("curves", "rh_law", "rh_log", "force_curves", "rejected")
     )
@@ -751,3 +733,53 @@ def write_report(
     path = out / REPORT_NAME
     path.write_text("\n".join(parts), encoding="utf-8")
     return path
+
+
+def write_report(
+    source: str | os.PathLike[str] | Mapping[str, Any] | xr.DataTree,
+    out_dir: str | os.PathLike[str],
+    *,
+    title: str | None = None,
+    n_examples: int = 4,
+    max_rows: int = 200,
+) -> Path:
+    """Write ``report.html`` (figures embedded), the PNGs and ``summary.json`` into ``out_dir``.
+
+    Every file is written to a staging folder first and then renamed into ``out_dir`` (the HTML
+    last), so a run killed while reporting leaves each file either the old one or the new one, never
+    half-written; files of an earlier report that this one does not produce are removed.
+
+    Parameters
+    ----------
+    source
+        A store path, a DataTree, or a mapping of groups (see :func:`load_report_inputs`).
+    out_dir
+        Folder for the report (created).
+    title
+        Report title (default: from the store path or "afmpipe report").
+    n_examples
+        Example curves shown.
+    max_rows
+        Rows listed per table of flagged curves / rejected files (all are counted).
+
+    Returns
+    -------
+    Path
+        The HTML file.
+    """
+    import shutil
+    import tempfile
+
+    final = Path(out_dir)
+    final.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".report-", dir=final))
+    try:
+        html = _write_report_into(source, stage, title=title, n_examples=n_examples, max_rows=max_rows)
+        produced = sorted(p.name for p in stage.iterdir() if p.name != html.name) + [html.name]
+        for name in produced:
+            os.replace(stage / name, final / name)
+        for stale in _REPORT_FILES - set(produced):
+            (final / stale).unlink(missing_ok=True)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return final / html.name

@@ -223,3 +223,32 @@ def test_report_survives_degenerate_inputs(tmp_path):
     neg = xr.Dataset({"f_crit": ("curve", [-1e-9, -2e-9]), "rh": ("curve", [10.0, 20.0])})
     assert write_report({"curves": neg}, tmp_path / "b").is_file()
     assert write_report({}, tmp_path / "c").is_file()
+
+
+def test_report_files_replace_the_old_ones_whole(tmp_path, monkeypatch):
+    """A report that fails half-way leaves the previous report as it was; no staging folder stays."""
+    from afmpipe import report as rep
+
+    law = fit_rh_law(rh=np.repeat([10.0, 30, 50, 60, 72, 78, 85], 6),
+                     f_crit=np.repeat([2.0, 2.2, 2.4, 2.5, 6.0, 14.0, 22.0], 6) * 1e-7,
+                     f_crit_err=np.full(42, 2e-9), roughness=2.98e-9, diameter=15.52e-6,
+                     temperature=293.15, n_boot=20)
+    out = tmp_path / "report"
+    first = rep.write_report({"rh_law": law}, out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    (out / "example_curves.png").write_bytes(b"stale")  # a file this report does not produce
+
+    real = rep._write_report_into
+
+    def dies_half_way(source, stage, **kw):
+        real(source, stage, **kw)
+        raise KeyboardInterrupt  # killed after writing into the staging folder, before publishing
+
+    monkeypatch.setattr(rep, "_write_report_into", dies_half_way)
+    with pytest.raises(KeyboardInterrupt):
+        rep.write_report({"rh_law": law}, out)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != "example_curves.png"} == before
+    monkeypatch.setattr(rep, "_write_report_into", real)
+    assert rep.write_report({"rh_law": law}, out) == first
+    assert not (out / "example_curves.png").exists()
+    assert not [p for p in out.iterdir() if p.name.startswith(".report-")]
