@@ -28,11 +28,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import xarray as xr
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from impact.fast import OUTCOMES  # noqa: E402
 from impact.scene import Scene, solve  # noqa: E402
+from impact.sweep import collapse_fit as sweep_collapse_fit  # noqa: E402
 
 LIQUIDS = ("M5", "M50")
 DELTAS = (0.1e-3, 0.25e-3, 0.5e-3, 1.0e-3)
@@ -64,18 +67,21 @@ def sweep(v0s, deltas=DELTAS, liquids=LIQUIDS, method="LSODA", rtol=1e-9):
 
 
 def collapse_fit(rows):
-    """Least-squares fit ``dE_wet/E0 = a St^-2 + b St^-1 + c`` over the rebounds."""
-    x = np.array([1 / r["stokes"] for r in rows if r["outcome"] == "rebound"])
-    y = np.array([r["de_wet"] / r["e0"] for r in rows if r["outcome"] == "rebound"])
-    a, b, c = np.polyfit(x, y, 2)
-    resid = y - np.polyval([a, b, c], x)
-    return {
-        "a": float(a),
-        "b": float(b),
-        "c": float(c),
-        "rms": float(np.sqrt(np.mean(resid**2))),
-        "n": int(x.size),
-    }
+    """:func:`impact.sweep.collapse_fit` (``dE_wet/E0 = a St^-2 + b St^-1 + c`` over the rebounds) on
+    the rows of :func:`sweep`, JSON-ready: the coefficients, their standard errors, ``r2``, ``n`` and
+    the ``rms`` residual."""
+    ds = xr.Dataset(
+        {
+            "stokes": ("impact", [r["stokes"] for r in rows]),
+            "de_wet": ("impact", [r["de_wet"] for r in rows]),
+            "e0": ("impact", [r["e0"] for r in rows]),
+            "outcome": ("impact", [OUTCOMES.index(r["outcome"]) for r in rows]),
+        }
+    )
+    fit = sweep_collapse_fit(ds)
+    x, y = fit.pop("x"), fit.pop("y")
+    fit["rms"] = float(np.sqrt(np.mean((y - np.polyval([fit["a"], fit["b"], fit["c"]], x)) ** 2)))
+    return fit
 
 
 def fig4(rows, path: Path):
