@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from .constants import ZERO_CELSIUS
 from .curves import QUALITY_FLAGS, SEGMENTS, force_factor
 
 __all__ = ["write_report", "load_report_inputs", "rh_law_summary", "REPORT_NAME", "SUMMARY_NAME"]
@@ -340,7 +341,7 @@ def _fig_rh_log(rh_log: xr.Dataset | None, curves: xr.Dataset | None, path: Path
     if has_t:
         axt = axes[1, 0]
         tk = rh_log["temperature"].values.astype(float)
-        axt.plot(_times(rh_log["time"].values), tk - 273.15, "-", color="tab:red", lw=1)
+        axt.plot(_times(rh_log["time"].values), tk - ZERO_CELSIUS, "-", color="tab:red", lw=1)
         axt.set_ylabel("temperature (°C)")
     axes[-1, 0].set_xlabel("time (UTC)")
     axes[-1, 0].xaxis.set_major_formatter(mdates.DateFormatter("%Y-%m-%d\n%H:%M"))

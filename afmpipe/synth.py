@@ -46,6 +46,7 @@ from zoneinfo import ZoneInfo
 import numpy as np
 
 from . import materials
+from .constants import ZERO_CELSIUS
 from .curves import SEGMENTS
 from .humidity import kelvin_critical_rh, physical_law, saturation_force
 
@@ -332,7 +333,7 @@ def _manifest_text(p: dict[str, Any]) -> str:
     return f"""# Synthetic session written by afmpipe.synth (seed {p['seed']}); the truth is in truth.json.
 [session]
 name = "{p['name']}"
-temperature = "{p['temperature'] - 273.15:g} degC"
+temperature = "{p['temperature'] - ZERO_CELSIUS:g} degC"
 
 [probe]
 diameter = "{p['diameter'] * 1e6:g} um"
@@ -488,7 +489,7 @@ def generate_session(
 
     # ---- the RH log (sensor noise, 0.1 % resolution, PC clock)
     rh_read = np.round(np.clip(rh_log_true + rng.normal(0, 0.1, t_log.size), 0, 100), 1)
-    t_read = np.round(temp_log - 273.15 + rng.normal(0, 0.03, t_log.size), 1)
+    t_read = np.round(temp_log - ZERO_CELSIUS + rng.normal(0, 0.03, t_log.size), 1)
     lines = []
     # the PC missed ~100 s after the 4th step, and wrote one record twice after the 7th (or the last)
     t_gap, t_dup = t_steps[min(3, t_steps.size - 1)], t_steps[min(6, t_steps.size - 1)]
