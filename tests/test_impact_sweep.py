@@ -11,7 +11,6 @@ import xarray as xr
 from afmpipe.store import read_group
 from impact.cli import main as impact_main
 from impact.fast import OUTCOMES, simulate_batch
-from impact.model import IMPACT_KEYS
 from impact.scene import Scene
 from impact.sweep import OUTPUT_UNITS, collapse_fit, parse_values, sweep, write_sweep
 
@@ -153,7 +152,12 @@ def test_collapse_fit_recovers_known_coefficients():
 def test_a_sweep_of_the_model_collapses(small):
     fit = collapse_fit(small)
     assert fit["n"] >= 8 and np.isfinite([fit["a"], fit["b"], fit["c"]]).all()
-    assert set(IMPACT_KEYS) >= {"v0", "delta"}
+    # the rebounds and the least-squares coefficients, found another way (numpy.polyfit)
+    reb = small["outcome"].values.ravel() == OUTCOMES.index("rebound")
+    assert fit["n"] == int(reb.sum())
+    x = 1.0 / small["stokes"].values.ravel()[reb]
+    y = (small["de_wet"].values / small["e0"].values).ravel()[reb]
+    np.testing.assert_allclose([fit["a"], fit["b"], fit["c"]], np.polyfit(x, y, 2), rtol=1e-8)
 
 
 @pytest.mark.slow
