@@ -273,6 +273,21 @@ def _retract_block(y: np.ndarray, z: np.ndarray, seg: np.ndarray):
     return yr, zr, nret
 
 
+def _empty_result(n: int) -> dict[str, np.ndarray]:
+    """The per-curve result arrays of :func:`pulloff_arrays` for ``n`` curves, before any is measured."""
+    return {
+        "f_crit": np.full(n, np.nan),
+        "f_crit_err": np.full(n, np.nan),
+        "detach_height": np.full(n, np.nan),
+        "noise": np.full(n, np.nan),
+        "snr": np.full(n, np.nan),
+        "n_events": np.zeros(n, dtype=np.int64),
+        "baseline": np.full(n, np.nan),
+        "baseline_slope": np.full(n, np.nan),
+        "quality": np.zeros(n, dtype=np.uint16),
+    }
+
+
 def pulloff_arrays(
     y: np.ndarray,
     z: np.ndarray,
@@ -322,17 +337,7 @@ def pulloff_arrays(
             nret = np.where(finite_rows, nret, np.isfinite(y).sum(1))
     else:
         yr, zr, nret = _retract_block(y, z, np.asarray(seg))
-    out = {
-        "f_crit": np.full(n, np.nan),
-        "f_crit_err": np.full(n, np.nan),
-        "detach_height": np.full(n, np.nan),
-        "noise": np.full(n, np.nan),
-        "snr": np.full(n, np.nan),
-        "n_events": np.zeros(n, dtype=np.int64),
-        "baseline": np.full(n, np.nan),
-        "baseline_slope": np.full(n, np.nan),
-        "quality": np.zeros(n, dtype=np.uint16),
-    }
+    out = _empty_result(n)
     out["quality"][nret == 0] |= _F["no_retract"]
     b = _block_size(nret)
     nb = yr.shape[1] // b
@@ -697,26 +702,13 @@ def extract_pulloff(
     seg = curves["segment"].values if "segment" in curves else np.full((n, n_sample), _RETRACT, np.int8)
     length = curves["length"].values.astype(np.int64) if "length" in curves else np.full(n, n_sample)
 
-    res = {
-        "f_crit": np.full(n, np.nan),
-        "f_crit_err": np.full(n, np.nan),
-        "detach_height": np.full(n, np.nan),
-        "noise": np.full(n, np.nan),
-        "snr": np.full(n, np.nan),
-        "n_events": np.zeros(n, dtype=np.int64),
-        "baseline": np.full(n, np.nan),
-        "baseline_slope": np.full(n, np.nan),
-        "quality": np.zeros(n, dtype=np.uint16),
-    }
+    res = _empty_result(n)
     for lg in np.unique(length):
         idx = np.flatnonzero(length == lg)
         lg = int(min(max(lg, 0), n_sample))
-        if idx.size == n:
-            part = pulloff_arrays(raw[:, :lg], z[:, :lg], seg[:, :lg], method=method, min_snr=min_snr,
-                                  event_fraction=event_fraction, event_sigma=event_sigma)
-        else:
-            part = pulloff_arrays(raw[idx, :lg], z[idx, :lg], seg[idx, :lg], method=method,
-                                  min_snr=min_snr, event_fraction=event_fraction, event_sigma=event_sigma)
+        rows = slice(None) if idx.size == n else idx  # all rows: a view, not a fancy-indexed copy
+        part = pulloff_arrays(raw[rows, :lg], z[rows, :lg], seg[rows, :lg], method=method, min_snr=min_snr,
+                              event_fraction=event_fraction, event_sigma=event_sigma)
         for key, val in part.items():
             res[key][idx] = val
     # raw units -> newtons (F_crit is linear in the deflection)
