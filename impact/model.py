@@ -204,8 +204,13 @@ def rhs(t, y, p: Mapping[str, Any]) -> np.ndarray:
     return dy
 
 
-def _dS_sign_ok(h, v, a_lub, a_in, a_s):
-    """Which pure regime is consistent with its side of Re_f = 1 (see :func:`choose_regime`)."""
+def _dS_sign_ok(h, v, p):
+    """Which pure regime is consistent with its side of Re_f = 1 (see :func:`choose_regime`): compares
+    each regime's acceleration with the sliding one, ``-v^2 / (2 h)``, that keeps ``v^2 h`` constant."""
+    parts = force_parts(h, v, p)
+    a_s = -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
+    a_lub = (parts["other"] + parts["lub"]) / parts["m_eff"]
+    a_in = (parts["other"] + parts["inertial"]) / parts["m_eff"]
     sv = np.sign(v)
     lub_ok = sv * (a_lub - a_s) < 0  # lubrication drives Re_f down, into its own region
     in_ok = sv * (a_in - a_s) > 0  # inertial drives Re_f up, into its own region
@@ -221,11 +226,7 @@ def choose_regime(y, p: Mapping[str, Any]) -> np.ndarray:
     """
     h, v = y[0], y[1]
     q = _regime_q(h, v, p)
-    parts = force_parts(h, v, p)
-    a_s = -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
-    a_lub = (parts["other"] + parts["lub"]) / parts["m_eff"]
-    a_in = (parts["other"] + parts["inertial"]) / parts["m_eff"]
-    lub_ok, in_ok = _dS_sign_ok(h, v, a_lub, a_in, a_s)
+    lub_ok, in_ok = _dS_sign_ok(h, v, p)
     on = np.where(lub_ok, LUBRICATION, np.where(in_ok, INERTIAL, SLIDING))
     return np.where(q > _SURFACE_EPS, INERTIAL, np.where(q < -_SURFACE_EPS, LUBRICATION, on))
 
@@ -299,11 +300,7 @@ def next_regime(y: np.ndarray, p: Mapping[str, Any]) -> np.ndarray:
     """
     old = np.asarray(p["regime"], dtype=float)
     h, v = y[0], y[1]
-    parts = force_parts(h, v, p)
-    a_s = -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
-    a_lub = (parts["other"] + parts["lub"]) / parts["m_eff"]
-    a_in = (parts["other"] + parts["inertial"]) / parts["m_eff"]
-    lub_ok, in_ok = _dS_sign_ok(h, v, a_lub, a_in, a_s)
+    lub_ok, in_ok = _dS_sign_ok(h, v, p)
     from_inertial = np.where(lub_ok, LUBRICATION, SLIDING)
     from_lubrication = np.where(in_ok, INERTIAL, SLIDING)
     new = np.where(old == INERTIAL, from_inertial, from_lubrication)
