@@ -49,10 +49,11 @@ def test_session_folder_is_complete_and_the_manifest_parses(small):
 def test_truth_law_is_the_humidity_module_law(small):
     out, truth = small
     water = materials.liquid("water")
+    gamma, vm, t20 = water.surface_tension, water.molar_volume, water.temperature
     p = json.loads((out / "truth.json").read_text())["parameters"]
     assert p["rh_c_kelvin"] == pytest.approx(69.6, abs=0.05)
-    assert p["rh_c_kelvin"] == pytest.approx(kelvin_critical_rh(2.98e-9, 0.073, water.molar_volume, 293.15))
-    assert p["f_sat"] == pytest.approx(saturation_force(15.52e-6, 0.073)) == pytest.approx(3.56e-6, rel=2e-3)
+    assert p["rh_c_kelvin"] == pytest.approx(kelvin_critical_rh(2.98e-9, gamma, vm, t20))
+    assert p["f_sat"] == pytest.approx(saturation_force(15.52e-6, gamma)) == pytest.approx(3.56e-6, rel=2e-3)
     f85 = truth.f_law(85.0)
     assert 1.8e-6 < f85 < 2.5e-6  # about 2 uN at 85 % as in the paper's Fig. 3
     assert truth.f_law(2.0) == pytest.approx(0.2e-6, rel=0.05)
