@@ -100,6 +100,22 @@ def kelvin_critical_rh(
     """RH [percent] at which the Kelvin radius equals minus the roughness (paper section 4).
 
     ``RH_c = 100 exp(-2 gamma V_m / (R T R_q))``; 69.6 % for R_q = 2.98 nm, water, 20 degC.
+
+    Parameters
+    ----------
+    roughness
+        R_q [m], > 0.
+    surface_tension
+        gamma [N/m].
+    molar_volume
+        V_m [m^3/mol].
+    temperature
+        T [K].
+
+    Returns
+    -------
+    float
+        RH_c [percent], in (0, 100).
     """
     return 100.0 * float(
         np.exp(-2.0 * surface_tension * molar_volume / (GAS_CONSTANT * temperature * roughness))
@@ -107,7 +123,26 @@ def kelvin_critical_rh(
 
 
 def roughness_for_critical_rh(rh_c, surface_tension: float, molar_volume: float, temperature: float):
-    """Inverse of :func:`kelvin_critical_rh`: the roughness [m] whose Kelvin critical RH is ``rh_c`` [%]."""
+    """Inverse of :func:`kelvin_critical_rh`: the roughness [m] whose Kelvin critical RH is ``rh_c`` [%].
+
+    ``R_q = -2 gamma V_m / (R T ln(RH_c / 100))`` (paper Eq. 5 with r_K = -R_q).
+
+    Parameters
+    ----------
+    rh_c
+        Critical RH [percent], in (0, 100); scalar or array.
+    surface_tension
+        gamma [N/m].
+    molar_volume
+        V_m [m^3/mol].
+    temperature
+        T [K].
+
+    Returns
+    -------
+    ndarray or float
+        R_q [m], positive.
+    """
     return (
         -2.0
         * surface_tension
@@ -203,6 +238,24 @@ def physical_model(rh, f0, slope, f_sat, rh_c):
     ``F = f0 + slope*RH + f_sat * max(0, 1 - ln(RH)/ln(RH_c))`` -- identical to
     :func:`physical_law` with ``roughness = roughness_for_critical_rh(rh_c, ...)`` (Butt & Kappl
     2009 sphere-plane with a gap of the roughness, on a slowly growing low-RH term).
+
+    Parameters
+    ----------
+    rh
+        RH [percent].
+    f0
+        Force at RH = 0 [N].
+    slope
+        Low-RH growth [N per percent RH].
+    f_sat
+        Saturation force of the capillary term [N].
+    rh_c
+        Critical RH [percent] at which the meniscus bridges the gap.
+
+    Returns
+    -------
+    ndarray
+        F_crit [N], broadcast over the arguments.
     """
     rh = np.asarray(rh, dtype=float)
     return f0 + slope * rh + f_sat * capillary_fraction(rh, rh_c)
@@ -212,13 +265,44 @@ def piecewise_model(rh, f0, slope_low, slope_high, rh_c):
     """Empirical continuous piecewise-linear law with a free breakpoint.
 
     ``F = f0 + slope_low*min(RH, RH_c) + slope_high*max(RH - RH_c, 0)``.
+
+    Parameters
+    ----------
+    rh
+        RH [percent].
+    f0
+        Force at RH = 0 [N].
+    slope_low, slope_high
+        Slopes below and above the breakpoint [N per percent RH].
+    rh_c
+        Breakpoint RH [percent].
+
+    Returns
+    -------
+    ndarray
+        F_crit [N], broadcast over the arguments.
     """
     rh = np.asarray(rh, dtype=float)
     return f0 + slope_low * np.minimum(rh, rh_c) + slope_high * np.maximum(rh - rh_c, 0.0)
 
 
 def null_model(rh, f0, slope):
-    """One-regime null model: ``F = f0 + slope*RH``."""
+    """One-regime null model: ``F = f0 + slope*RH``.
+
+    Parameters
+    ----------
+    rh
+        RH [percent].
+    f0
+        Force at RH = 0 [N].
+    slope
+        Growth [N per percent RH].
+
+    Returns
+    -------
+    ndarray
+        F_crit [N], broadcast over the arguments.
+    """
     return f0 + slope * np.asarray(rh, dtype=float)
 
 
