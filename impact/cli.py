@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 
@@ -20,24 +21,25 @@ from afmpipe.units import to_si
 
 from . import __version__
 
-#: option -> (Scene.make keyword, SI unit, help)
+#: option -> (Scene.make keyword, SI unit, help); a numeric default is added to the help from
+#: :class:`impact.scene.Scene` (the one place the paper's case lives), see :func:`_scene_help`
 SCENE_OPTIONS: dict[str, tuple[str, str, str]] = {
-    "--v0": ("v0", "m/s", "impact speed at first touch of the film (default 1 m/s)"),
-    "--delta": ("delta", "m", "film thickness (default 0.5 mm; 0 = dry wall)"),
-    "--d": ("d", "m", "particle diameter (default 5.5 mm)"),
+    "--v0": ("v0", "m/s", "impact speed at first touch of the film"),
+    "--delta": ("delta", "m", "film thickness, 0 = dry wall"),
+    "--d": ("d", "m", "particle diameter"),
     "--rho-s": ("rho_s", "kg/m^3", "particle density (default: the particle material's)"),
     "--rho-f": ("rho_f", "kg/m^3", "liquid density (default: the liquid's)"),
     "--gamma": ("gamma", "N/m", "surface tension (default: the liquid's)"),
     "--mu": ("mu", "Pa*s", "dynamic viscosity (default: the liquid's)"),
-    "--e-dry": ("e_dry", "", "dry coefficient of restitution (default 0.985)"),
-    "--h-r": ("h_r", "m", "roughness regularising contact (default 5 um)"),
-    "--beta1": ("beta1", "rad", "stage I immersion angle (default 120 deg)"),
-    "--theta1": ("theta1", "rad", "stage I contact angle (default 111 deg)"),
-    "--beta3": ("beta3", "rad", "stage III immersion angle (default 80 deg)"),
-    "--theta3": ("theta3", "rad", "stage III contact angle (default 10 deg)"),
+    "--e-dry": ("e_dry", "", "dry coefficient of restitution"),
+    "--h-r": ("h_r", "m", "roughness regularising contact"),
+    "--beta1": ("beta1", "rad", "stage I immersion angle"),
+    "--theta1": ("theta1", "rad", "stage I contact angle"),
+    "--beta3": ("beta3", "rad", "stage III immersion angle"),
+    "--theta3": ("theta3", "rad", "stage III contact angle"),
     "--V-b": ("V_b", "m^3", "liquid bridge volume (default d^3/16)"),
     "--d-rup": ("d_rup", "m", "rupture distance of the budget model, Eq. 7 (default 2 d)"),
-    "--g": ("g", "m/s^2", "gravity (default standard gravity)"),
+    "--g": ("g", "m/s^2", "gravity"),
 }
 
 JSON_KEYS = (
@@ -99,6 +101,18 @@ def _exit(res) -> int:
     return 0 if res.outcome in ("rebound", "captured", "stalled") else 1
 
 
+def _scene_help(key: str, unit: str, text: str) -> str:
+    """``text [unit]``, with the :class:`impact.scene.Scene` default appended where it is a number
+    (angles shown in degrees)."""
+    from .scene import Scene
+
+    default = getattr(Scene, key, None)
+    if isinstance(default, float):
+        shown = f"{math.degrees(default):g} deg" if unit == "rad" else f"{default:g} {unit}".rstrip()
+        text = f"{text} (default {shown})"
+    return f"{text} [{unit or '1'}]"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser; each subcommand sets ``func``."""
     parser = argparse.ArgumentParser(
@@ -116,8 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--liquid", default="M5", help="liquid name (M5, M50, water; default M5)")
     p.add_argument("--particle", default="glass bead", help="particle material (default 'glass bead')")
-    for opt, (_key, unit, text) in SCENE_OPTIONS.items():
-        p.add_argument(opt, metavar="Q", help=f"{text} [{unit or '1'}]")
+    for opt, (key, unit, text) in SCENE_OPTIONS.items():
+        p.add_argument(opt, metavar="Q", help=_scene_help(key, unit, text))
     p.add_argument("--bridge-geometry", default="sphere-sphere", choices=("sphere-sphere", "sphere-plate"))
     p.add_argument(
         "--tol", type=float, default=None, help="accepted error as a fraction of E0 (default: full model)"
