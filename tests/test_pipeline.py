@@ -32,8 +32,10 @@ def test_run_writes_every_group_and_recovers_truth(session, tmp_path):
         assert g in tree["quasi_static"].children, g
     np.testing.assert_array_equal(tree["impact/keep"]["x"].values, np.arange(4.0))  # other side kept
     law = tree["quasi_static/rh_law"]
-    # the generator's truth, not the code's own output: the Kelvin RH_c of its roughness
+    # the Kelvin RH_c from the manifest's roughness is the generator's (same inputs, same formula)
     assert float(law["rh_c_kelvin"]) == pytest.approx(truth.rh_c_kelvin, abs=0.01)
+    # the recovery proper: RH_c fitted from the curves alone lands on the generator's truth
+    assert float(law["rh_c_fit"]) == pytest.approx(truth.rh_c_kelvin, abs=0.3)
     assert float(law["rh_c_ci_low"]) - 1.0 < truth.rh_c_kelvin < float(law["rh_c_ci_high"]) + 1.0
     assert res.report is not None and res.report.is_file()
     assert res.n_rejected == 0
