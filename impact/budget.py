@@ -20,16 +20,26 @@ import numpy as np
 
 from .forces import TINY, particle_mass
 
-__all__ = ["viscous_loss", "acceleration_loss", "budget_loss"]
+__all__ = ["rupture_distance", "viscous_loss", "acceleration_loss", "budget_loss"]
+
+
+def rupture_distance(d, d_rup=None):
+    """The budget model's rupture distance of Eq. 7 [m]: ``d_rup`` where given, else ``2 d``.
+
+    The paper prints ``h_rup`` in Eq. 7 but says "d_rup is considered as 2d" (SPEC section 6: the
+    default, a parameter). Vectorised.
+    """
+    d = np.asarray(d, dtype=float)
+    return 2.0 * d if d_rup is None else np.asarray(d_rup, dtype=float)
 
 
 def viscous_loss(mu, d, v0, delta, h_r, d_rup=None):
     """Eq. 7: ``(3/2) pi mu d^2 |v0| (ln(delta/h_r) + ln(d_rup/h_r))`` [J], logs clipped at 0.
 
-    ``d_rup`` defaults to ``2 d`` (the paper's text). Vectorised.
+    ``d_rup`` defaults to ``2 d`` (:func:`rupture_distance`). Vectorised.
     """
     d = np.asarray(d, dtype=float)
-    d_rup = 2.0 * d if d_rup is None else np.asarray(d_rup, dtype=float)
+    d_rup = rupture_distance(d, d_rup)
     h_r = np.maximum(h_r, TINY)
     wet = np.asarray(delta, dtype=float) > 0
     logs = np.maximum(np.log(np.maximum(delta, TINY) / h_r), 0.0) + np.maximum(np.log(d_rup / h_r), 0.0)

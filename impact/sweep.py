@@ -179,7 +179,7 @@ class _Grid:
             p = scene.params()
             for k in IMPACT_KEYS:
                 out[k][sel] = p[k]
-            out["d_rup"][sel] = 2.0 * scene.d if scene.d_rup is None else scene.d_rup
+            out["d_rup"][sel] = budget.rupture_distance(scene.d, scene.d_rup)
         for k in self.names:
             if k in _DIRECT:
                 vals = self.axes[k].astype(float)[pos[k]]
@@ -377,7 +377,7 @@ def _scene_record(scene: Scene) -> dict[str, Any]:
         "particle": getattr(scene.particle, "name", str(scene.particle)),
         "bridge_geometry": scene.bridge_geometry,
         "d": scene.d,
-        "d_rup": 2.0 * scene.d if scene.d_rup is None else scene.d_rup,
+        "d_rup": float(budget.rupture_distance(scene.d, scene.d_rup)),
     }
     rec.update(scene.params())
     return rec

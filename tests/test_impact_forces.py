@@ -166,8 +166,9 @@ def test_budget_eqs_6_to_8_by_hand():
     assert budget.acceleration_loss(rho_f, rho_s, d, v0, delta) == pytest.approx(acc)
     assert budget.budget_loss(mu, rho_f, rho_s, d, v0, delta, h_r) == pytest.approx(vis + acc)
     assert budget.budget_loss(mu, rho_f, rho_s, d, v0, 0.0, h_r) == 0.0
-    # d_rup is a parameter
+    # d_rup is a parameter, 2 d by default (the paper's text)
     assert budget.viscous_loss(mu, d, v0, delta, h_r, d_rup=d) < vis
+    assert budget.viscous_loss(mu, d, v0, delta, h_r, d_rup=2 * d) == pytest.approx(vis, rel=1e-15)
     # film thinner than the roughness: no negative loss
     assert budget.viscous_loss(mu, d, v0, 1e-6, h_r) == pytest.approx(
         1.5 * np.pi * mu * d**2 * np.log(2 * d / h_r)
