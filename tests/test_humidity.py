@@ -31,7 +31,7 @@ from afmpipe.store import read_group, write_group
 
 WATER = materials.liquid("water")
 GAMMA, VM = WATER.surface_tension, WATER.molar_volume
-T20 = 293.15
+T20 = WATER.temperature  # 20 degC, where the tabulated water values hold
 RQ = 2.98e-9
 D = 15.52e-6
 LEVELS = (2, 10, 20, 30, 40, 50, 55, 60, 65, 70, 75, 80, 85)

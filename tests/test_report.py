@@ -231,8 +231,8 @@ def test_report_files_replace_the_old_ones_whole(tmp_path, monkeypatch):
 
     law = fit_rh_law(rh=np.repeat([10.0, 30, 50, 60, 72, 78, 85], 6),
                      f_crit=np.repeat([2.0, 2.2, 2.4, 2.5, 6.0, 14.0, 22.0], 6) * 1e-7,
-                     f_crit_err=np.full(42, 2e-9), roughness=2.98e-9, diameter=15.52e-6,
-                     temperature=293.15, n_boot=20)
+                     f_crit_err=np.full(42, 2e-9), roughness=RQ, diameter=D,
+                     temperature=T20, n_boot=20)
     out = tmp_path / "report"
     first = rep.write_report({"rh_law": law}, out)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
