@@ -29,7 +29,9 @@ def test_afmformats_errors_become_ours(tmp_path, suffix, content):
     p.write_bytes(content)
     with pytest.raises(AfmpipeError) as e:  # never afmformats' BaseException-derived errors
         read_curves(p, None, K)
-    assert isinstance(e.value, Exception) and str(p) in e.value.one_line()
+    assert str(p) in e.value.one_line()
+    # translated by the adapter, not caught by the readers' safety net (afmpipe.io._util.guard)
+    assert not getattr(e.value, "unexpected", False), e.value.one_line()
 
 
 def test_jpk_archive_without_curves(tmp_path):
