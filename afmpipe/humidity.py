@@ -326,31 +326,23 @@ def _null_design(rh, rh_c=None):
 
 
 def _physical_jac(rh, f0, slope, f_sat, rh_c):
+    # d/d(f0, slope, f_sat) are the design columns; d/d(rh_c) of f_sat*(1 - ln x/ln x_c)
     rh = np.asarray(rh, dtype=float)
+    cols = _physical_design(rh, rh_c)
     x = np.clip(rh / 100.0, _TINY, 1.0)
     lnc = np.log(np.clip(rh_c / 100.0, _TINY, 1.0 - 1e-12))
-    cap = capillary_fraction(rh, rh_c)
-    d_c = np.where(cap > 0, f_sat * np.log(x) / (rh_c * lnc**2), 0.0)
-    return np.stack([np.ones_like(rh), rh, cap, d_c], axis=-1)
+    d_c = np.where(cols[..., 2] > 0, f_sat * np.log(x) / (rh_c * lnc**2), 0.0)
+    return np.concatenate([cols, d_c[..., None]], axis=-1)
 
 
 def _piecewise_jac(rh, f0, slope_low, slope_high, rh_c):
     rh = np.asarray(rh, dtype=float)
-    above = rh > rh_c
-    return np.stack(
-        [
-            np.ones_like(rh),
-            np.minimum(rh, rh_c),
-            np.maximum(rh - rh_c, 0.0),
-            np.where(above, slope_low - slope_high, 0.0),
-        ],
-        axis=-1,
-    )
+    d_c = np.where(rh > rh_c, slope_low - slope_high, 0.0)
+    return np.concatenate([_piecewise_design(rh, rh_c), d_c[..., None]], axis=-1)
 
 
 def _null_jac(rh, f0, slope):
-    rh = np.asarray(rh, dtype=float)
-    return np.stack([np.ones_like(rh), rh], axis=-1)
+    return _null_design(rh)
 
 
 @dataclass(frozen=True)
