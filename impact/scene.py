@@ -218,6 +218,22 @@ def _drag_force(p, u, beta):
     return abs(float(fl.drag(0.0, u, p["r"], p["rho_f"], p["mu"], beta)))
 
 
+def _meniscus_force(p):
+    """Stage I's meniscus force F_s while falling [N] (:func:`impact.forces.surface_tension`; > 0 holds
+    the sphere up when ``sin(beta1) sin(beta1 + theta1 - pi) > 0``)."""
+    return float(fl.surface_tension(0.0, -1.0, p["r"], p["gamma"], p["beta1"], p["theta1"], -1.0))
+
+
+def _buoyancy_force(p, beta):
+    """Buoyancy of the cap immersed at ``beta`` [N] (:func:`impact.forces.buoyancy`)."""
+    return float(fl.buoyancy(0.0, 0.0, p["r"], p["rho_f"], beta, p["g"]))
+
+
+def _weight(p):
+    """The particle's weight ``|F_g|`` [N] (:func:`impact.forces.gravity`)."""
+    return -float(fl.gravity(0.0, 0.0, p["r"], p["rho_s"], p["g"]))
+
+
 def work_bounds(scene: Scene) -> dict[str, float]:
     """An upper bound of ``|W|`` of every term over the whole impact [J].
 
@@ -232,8 +248,6 @@ def work_bounds(scene: Scene) -> dict[str, float]:
     dl, hr = p["delta"], p["h_r"]
     if dl <= 0:
         return dict.fromkeys(WORK_TERMS, 0.0)
-    vcap1, vcap3 = float(fl.cap_volume(p["r"], p["beta1"])), float(fl.cap_volume(p["r"], p["beta3"]))
-    phi1 = p["beta1"] + p["theta1"] - math.pi
     mu, rho_f, r = p["mu"], p["rho_f"], p["r"]
     # Re_f < 1 (lubrication) needs |v| < c / sqrt(h), c = 2 mu / (rho_f sqrt(r)); so lubrication acts at
     # speed <= u only below h* = (c/u)^2 and at speed <= c/sqrt(h) above it, and buoyancy and drag act
@@ -253,9 +267,9 @@ def work_bounds(scene: Scene) -> dict[str, float]:
         return max(path - h_star, 0.0)
 
     b = {
-        "gravity": m * p["g"] * (dl + h3),
-        "buoyancy": rho_f * p["g"] * (vcap1 * above(dl) + vcap3 * above(h3)),
-        "surface_tension": 2 * math.pi * p["gamma"] * r * abs(math.sin(p["beta1"]) * math.sin(phi1)) * dl,
+        "gravity": _weight(p) * (dl + h3),
+        "buoyancy": _buoyancy_force(p, p["beta1"]) * above(dl) + _buoyancy_force(p, p["beta3"]) * above(h3),
+        "surface_tension": abs(_meniscus_force(p)) * dl,
         "bridge": _bridge_work(p, p["theta3"], h3),
         "drag": _drag_force(p, u, p["beta1"]) * above(dl) + _drag_force(p, u, p["beta3"]) * above(h3),
         "lubrication": lub(dl) + lub(h3),
@@ -275,7 +289,7 @@ def first_order(scene: Scene) -> dict[str, float]:
     estimate says the sphere does not come out).
     """
     p = scene.params()
-    m, g = scene.mass, p["g"]
+    m = scene.mass
     mu, rho_f, r, hr = p["mu"], p["rho_f"], p["r"], max(p["h_r"], fl.GAP_FLOOR)
 
     def stage(u, beta, path, capillary):
@@ -283,15 +297,14 @@ def first_order(scene: Scene) -> dict[str, float]:
         hl = min(path, h_star)
         w_lub = -6 * math.pi * mu * r**2 * u * math.log((hl + hr) / hr)
         w_drag = -_drag_force(p, u, beta) * (path - hl)
-        w_buoy = -rho_f * float(fl.cap_volume(r, beta)) * g * (path - hl)
+        w_buoy = -_buoyancy_force(p, beta) * (path - hl)
         ma = float(fl.added_mass(r, rho_f, beta))
         return w_lub, w_drag, w_buoy, capillary, ma
 
     u0 = abs(scene.v0)
-    phi1 = p["beta1"] + p["theta1"] - math.pi
-    ws = -2 * math.pi * p["gamma"] * r * math.sin(p["beta1"]) * math.sin(phi1) * p["delta"]
+    ws = -_meniscus_force(p) * p["delta"]  # F_s over the fall through the film, h: delta -> 0
     l1, d1, b1, c1, ma1 = stage(u0, p["beta1"], p["delta"], ws)
-    sum1 = l1 + d1 + b1 + c1 + m * g * p["delta"]
+    sum1 = l1 + d1 + b1 + c1 + _weight(p) * p["delta"]
     v1sq = u0**2 + 2 * sum1 / (m + ma1)
     out = {"stalls": 0.0}
     if v1sq <= 0:
@@ -301,7 +314,7 @@ def first_order(scene: Scene) -> dict[str, float]:
     h3 = float(fl.rupture_distance(u2, mu, p["gamma"], p["theta3"], p["V_b"])) if u2 > 0 else 0.0
     wc = -_bridge_work(p, p["theta3"], h3)
     l3, d3, b3, c3, ma3 = stage(u2, p["beta3"], h3, wc)
-    sum3 = l3 + d3 - b3 + c3 - m * g * h3  # buoyancy helps on the way up
+    sum3 = l3 + d3 - b3 + c3 - _weight(p) * h3  # buoyancy helps on the way up
     v3sq = u2**2 + 2 * sum3 / (m + ma3)
     if v3sq <= 0:
         out["stalls"] = 1.0
@@ -318,12 +331,9 @@ def first_order(scene: Scene) -> dict[str, float]:
 def _holds(scene: Scene, dropped) -> bool:
     """Whether the meniscus force F_s can hold the sphere in the film (stage I static balance)."""
     p = scene.params()
-    weight = scene.mass * p["g"] if "gravity" not in dropped else 0.0
-    vcap = float(fl.cap_volume(p["r"], p["beta1"]))
-    buoy = p["rho_f"] * vcap * p["g"] if "buoyancy" not in dropped else 0.0
-    phi1 = p["beta1"] + p["theta1"] - math.pi
-    fs = 2 * math.pi * p["gamma"] * p["r"] * math.sin(p["beta1"]) * math.sin(phi1)
-    fs = fs if "surface_tension" not in dropped else 0.0
+    weight = _weight(p) if "gravity" not in dropped else 0.0
+    buoy = _buoyancy_force(p, p["beta1"]) if "buoyancy" not in dropped else 0.0
+    fs = _meniscus_force(p) if "surface_tension" not in dropped else 0.0
     return fs >= weight - buoy
 
 
