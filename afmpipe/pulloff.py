@@ -57,7 +57,9 @@ import xarray as xr
 
 from .curves import QUALITY_FLAGS, SEGMENTS, force_factor, quality_attrs
 
-__all__ = ["extract_pulloff", "pulloff_arrays", "METHODS", "DEFAULT_METHOD", "CARRIED_VARIABLES"]
+__all__ = [
+    "extract_pulloff", "pulloff_arrays", "METHODS", "DEFAULT_METHOD", "DEFAULT_MIN_SNR", "CARRIED_VARIABLES",
+]
 
 #: Methods offered: name -> one-line description.
 METHODS: Mapping[str, str] = {
@@ -66,6 +68,8 @@ METHODS: Mapping[str, str] = {
     "min": "raw minimum sample; robust tilted baseline evaluated at its position",
 }
 DEFAULT_METHOD = "fit"
+#: S/N below which a curve gets the ``low_snr`` quality bit.
+DEFAULT_MIN_SNR = 5.0
 
 #: Per-curve variables copied from the force-curve Dataset to the result when present.
 CARRIED_VARIABLES = (
@@ -294,7 +298,7 @@ def pulloff_arrays(
     seg: np.ndarray | None = None,
     *,
     method: str = DEFAULT_METHOD,
-    min_snr: float = 5.0,
+    min_snr: float = DEFAULT_MIN_SNR,
     event_fraction: float = 0.1,
     event_sigma: float = 5.0,
 ) -> dict[str, np.ndarray]:
@@ -662,7 +666,7 @@ def extract_pulloff(
     curves: xr.Dataset,
     method: str = DEFAULT_METHOD,
     *,
-    min_snr: float = 5.0,
+    min_snr: float = DEFAULT_MIN_SNR,
     event_fraction: float = 0.1,
     event_sigma: float = 5.0,
 ) -> xr.Dataset:

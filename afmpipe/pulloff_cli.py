@@ -64,7 +64,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 def add_extract_parser(sub) -> argparse.ArgumentParser:
     """Register ``extract --store PATH [--method M]``."""
-    from .pulloff import DEFAULT_METHOD, METHODS
+    from .pulloff import DEFAULT_METHOD, DEFAULT_MIN_SNR, METHODS
 
     p = sub.add_parser(
         "extract",
@@ -77,17 +77,34 @@ def add_extract_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--store", default="processed/store.nc", help="store file (default: %(default)s)")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=sorted(METHODS),
                    help="pull-off method (default: %(default)s)")
-    p.add_argument("--min-snr", type=float, default=5.0, help="low_snr below this S/N (default: %(default)s)")
+    p.add_argument("--min-snr", type=float, default=DEFAULT_MIN_SNR,
+                   help="low_snr below this S/N (default: %(default)s)")
     p.set_defaults(func=cmd_extract)
     return p
 
 
-def extract_store(store: str, method: str | None = None, min_snr: float = 5.0):
-    """Read the store's force curves, extract the pull-off forces, write ``/quasi_static/curves``."""
-    from .pulloff import DEFAULT_METHOD, extract_pulloff
+def extract_store(store: str, method: str | None = None, min_snr: float | None = None):
+    """Read the store's force curves, extract the pull-off forces, write ``/quasi_static/curves``.
+
+    Parameters
+    ----------
+    store
+        Store file holding ``/quasi_static/force_curves``.
+    method
+        Pull-off method (see :data:`afmpipe.pulloff.METHODS`); None for the default.
+    min_snr
+        S/N below which the ``low_snr`` bit is set; None for :data:`afmpipe.pulloff.DEFAULT_MIN_SNR`.
+
+    Returns
+    -------
+    xr.Dataset
+        The result of :func:`afmpipe.pulloff.extract_pulloff`, as written.
+    """
+    from .pulloff import DEFAULT_METHOD, DEFAULT_MIN_SNR, extract_pulloff
     from .store import read_group, write_group
 
     method = method or DEFAULT_METHOD
+    min_snr = DEFAULT_MIN_SNR if min_snr is None else min_snr
     fc = read_group(store, FORCE_CURVES)
     res = extract_pulloff(fc, method=method, min_snr=min_snr)
     try:
