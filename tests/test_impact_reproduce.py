@@ -24,3 +24,10 @@ def test_reproduce_paper_quick(tmp_path):
     assert summary["max_closure_rel"] < 1e-6
     rows = (tmp_path / "de_wet_at_1ms.csv").read_text().splitlines()
     assert len(rows) == 1 + len(mod.DELTAS)
+    # against the paper's published numbers (section 4): "about 20 uJ" in M5 at 1 m/s (the dissipated
+    # work is the analogue, docs/impact_model.md) and M5's loss "nearly one third" of M50's
+    table = [dict(zip(rows[0].split(","), map(float, row.split(",")), strict=True)) for row in rows[1:]]
+    for row in table:
+        assert 15.0 <= row["M5_de_dissipated_uJ"] <= 25.0, row
+        assert 0.25 <= row["ratio_M5_M50"] <= 0.5, row
+    assert summary["fit"]["n"] == summary["outcomes"]["rebound"]
