@@ -55,7 +55,14 @@ def test_tiny_bench_run_writes_table_json_and_png(tmp_path):
 
 
 def test_scene_default_is_the_papers_case():
-    assert Scene().d == pytest.approx(5.5e-3)
+    # SPEC section 6: d = 5.5 mm, rho_s = 2580 kg/m^3, e_dry = 0.985, h_r = 5 um, M5; beta, theta =
+    # 120, 111 deg in stage I and 80, 10 deg in stage III
+    s = Scene()
+    assert s.d == pytest.approx(5.5e-3)
+    assert s.density == pytest.approx(2580.0)
+    assert s.e_dry == pytest.approx(0.985) and s.h_r == pytest.approx(5e-6)
+    assert s.liquid.name == "M5"
+    np.testing.assert_allclose(np.degrees([s.beta1, s.theta1, s.beta3, s.theta3]), [120, 111, 80, 10])
 
 
 @pytest.mark.slow

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
@@ -181,4 +180,6 @@ def test_registry_order_is_the_state_order():
     assert fl.WORK_TERMS[: len(fl.FORCES)] == tuple(fl.FORCES)
     assert N_STATE == len(STATE_NAMES) == 2 + len(fl.WORK_TERMS)
     assert {t.conservative for t in fl.FORCES.values()} == {True, False}
-    assert all(isinstance(k, str) for k in itertools.chain(fl.FORCES))
+    # SPEC section 6: gravity's (and buoyancy's) work is exchanged potential energy, not a loss
+    assert {k for k, t in fl.FORCES.items() if t.conservative} == {"gravity", "buoyancy"}
+    assert all(t.name == k for k, t in fl.FORCES.items())
