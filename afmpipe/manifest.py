@@ -488,6 +488,16 @@ def parse_manifest(data: Mapping[str, Any], root: Path, *, source: Path | None =
 def read_manifest(session: str | Path) -> Session:
     """Read ``session.toml`` from a session folder (or the manifest file itself).
 
+    Parameters
+    ----------
+    session
+        Session folder, or the path of its manifest file.
+
+    Returns
+    -------
+    Session
+        The frozen session, every quantity parsed to SI.
+
     Raises
     ------
     ManifestError

@@ -185,10 +185,44 @@ def _lookup(table: Mapping, name: str, what: str, key: str | None):
 
 
 def liquid(name: str, *, key: str | None = None) -> Liquid:
-    """The liquid called ``name`` (case-insensitive, aliases such as ``h2o`` allowed)."""
+    """The liquid called ``name`` (case-insensitive, aliases such as ``h2o`` allowed).
+
+    Parameters
+    ----------
+    name
+        A key of :data:`LIQUIDS` or an alias.
+    key
+        Manifest key to name in the error, if the name came from a manifest.
+
+    Returns
+    -------
+    Liquid
+
+    Raises
+    ------
+    ManifestError
+        If no liquid has that name (the hint lists those known).
+    """
     return _lookup(LIQUIDS, name, "liquid", key)
 
 
 def solid(name: str, *, key: str | None = None) -> Solid:
-    """The solid called ``name`` (case-insensitive, aliases such as ``silica`` allowed)."""
+    """The solid called ``name`` (case-insensitive, aliases such as ``silica`` allowed).
+
+    Parameters
+    ----------
+    name
+        A key of :data:`SOLIDS` or an alias.
+    key
+        Manifest key to name in the error, if the name came from a manifest.
+
+    Returns
+    -------
+    Solid
+
+    Raises
+    ------
+    ManifestError
+        If no solid has that name (the hint lists those known).
+    """
     return _lookup(SOLIDS, name, "material", key)

@@ -41,6 +41,7 @@ def add_synth_parser(sub) -> argparse.ArgumentParser:
 
 
 def cmd_synth(args: argparse.Namespace) -> int:
+    """Generate the session, print what was written and the truth's headline; exit code 0."""
     from .synth import generate_session
 
     truth = generate_session(
@@ -121,6 +122,7 @@ def extract_store(store: str, method: str | None = None, min_snr: float | None =
 
 
 def cmd_extract(args: argparse.Namespace) -> int:
+    """Extract the store's pull-off forces, print how many are usable and the flag counts; exit code 0."""
     from .curves import QUALITY_FLAGS
 
     res = extract_store(args.store, args.method, args.min_snr)
@@ -154,6 +156,7 @@ def add_bench_parser(sub) -> argparse.ArgumentParser:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    """Run the pull-off benchmark (a smoke run with ``--quick``) and print its tables; exit code 0."""
     from .bench_pulloff import main
 
     kwargs = {"n_curves": 100, "map_curves": 1000, "repeat": 1, "snrs": (3, 10, 1000)} if args.quick else {}

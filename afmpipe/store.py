@@ -372,12 +372,34 @@ def _remove_stale_temporaries(path: Path) -> None:
 
 
 def write_group(path: str | os.PathLike[str], group: str, ds: xr.Dataset, **kwargs: Any) -> None:
-    """Write one group; see :func:`write_groups`."""
+    """Write one group; see :func:`write_groups`.
+
+    Parameters
+    ----------
+    path
+        Store file (created if absent; other groups are kept).
+    group
+        Group path, e.g. ``/quasi_static/curves``.
+    ds
+        The group's content.
+    **kwargs
+        Passed to :func:`write_groups` (``parameters``, ``inputs``, ...).
+    """
     write_groups(path, {group: ds}, **kwargs)
 
 
 def open_store(path: str | os.PathLike[str]) -> xr.DataTree:
     """The whole store, decoded, loaded into memory (the file is closed again).
+
+    Parameters
+    ----------
+    path
+        Store file (netCDF4).
+
+    Returns
+    -------
+    xr.DataTree
+        Every group of the store.
 
     Raises
     ------
@@ -396,6 +418,18 @@ def open_store(path: str | os.PathLike[str]) -> xr.DataTree:
 
 def read_group(path: str | os.PathLike[str], group: str) -> xr.Dataset:
     """One group of the store as a Dataset, loaded into memory.
+
+    Parameters
+    ----------
+    path
+        Store file (netCDF4).
+    group
+        Group path, e.g. ``/quasi_static/curves`` (the leading slash is optional).
+
+    Returns
+    -------
+    xr.Dataset
+        The group's variables and attributes (not its parents').
 
     Raises
     ------
