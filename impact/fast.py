@@ -39,10 +39,9 @@ from scipy.integrate import RK45
 
 from . import forces as fl
 from . import model
-from .forces import FORCES, TINY, WORK_TERMS
+from .forces import TINY, WORK_TERMS
 from .model import (
     IMPACT_KEYS,
-    N_STATE,
     STAGE_EVENTS,
     choose_regime,
     initial_state,
@@ -561,7 +560,3 @@ def _loop(imp, n, **kwargs) -> BatchResult:
         arr("duration_stage1"), arr("duration_stage3"),
         method=str(kwargs["method"]), rtol=float(kwargs["rtol"]),
     )  # fmt: skip
-
-
-# silence "imported but unused" for names re-exported for notebooks
-_ = (FORCES, N_STATE)
