@@ -39,9 +39,6 @@ def split_header(data: bytes, is_table_start) -> tuple[list[str], int, int]:
     return lines, n, len(lines) + 1
 
 
-_BAD_FIELD = re.compile(r"line (\d+)")
-
-
 def numeric_table(
     block: bytes,
     *,

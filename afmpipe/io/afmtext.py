@@ -51,8 +51,6 @@ SEGMENT_WORDS = {
     "retract": 2, "2": 2,
 }
 _REQUIRED = ("piezo_height", "deflection", "segment")
-_KNOWN = ("time", "piezo_height", "deflection", "segment")
-_LINE_RE = re.compile(r"line (\d+)")
 
 
 def sniff(head: bytes, suffix: str) -> bool:
@@ -61,10 +59,6 @@ def sniff(head: bytes, suffix: str) -> bool:
 
 
 # ----------------------------------------------------------------------------------------- writing
-def _fmt_value(x: float) -> str:
-    return repr(float(x))
-
-
 def write_afmtext(
     path: str | os.PathLike[str],
     *,
