@@ -68,6 +68,8 @@ class SolveIvpBackend:
         self.name = f"solve_ivp:{method}"
 
     def solve(self, fun, t0, y0, params, events, *, t_bound, rtol, atol, max_steps, history=False):
+        """:meth:`impact.solvers.Backend.solve`: one ``solve_ivp`` call per column of ``y0``
+        (``max_steps`` and ``history`` are not passed on: ``solve_ivp`` has neither)."""
         y0 = np.asarray(y0, dtype=float)
         n_state, n = y0.shape
         atol = np.asarray(atol, dtype=float)

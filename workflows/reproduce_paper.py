@@ -85,6 +85,8 @@ def collapse_fit(rows):
 
 
 def fig4(rows, path: Path):
+    """Paper Fig. 4 equivalent: dE_wet against |v0| per film thickness, M5 and M50, the model (solid)
+    against the energy budget, Eqs. 6-8 (dashed); captured impacts circled."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -122,6 +124,8 @@ def fig4(rows, path: Path):
 
 
 def fig5(rows, fit, path: Path):
+    """Paper Fig. 5 equivalent: dE_wet/E0 against 1/St for the rebounds, with the collapse fit
+    ``a St^-2 + b St^-1 + c`` and the paper's marks (0.4 at St^-1 = 0.005)."""
     import matplotlib
 
     matplotlib.use("Agg")
