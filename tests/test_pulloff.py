@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import re
 import warnings
 from pathlib import Path
@@ -17,6 +18,8 @@ from afmpipe.synth import generate_session, retract_dataset, synth_retract_curve
 REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "raw_data" / "demo_session"
 F = QUALITY_FLAGS
+#: The generator's random-walk noise std as a fraction of the white sigma (its default).
+LF_FRACTION = inspect.signature(synth_retract_curves).parameters["lf_fraction"].default
 DEFECT_FLAGS = ("no_retract", "no_free_baseline", "not_detached", "saturated", "multiple_events", "low_snr")
 
 
@@ -71,8 +74,8 @@ def test_uncertainty_is_calibrated_against_truth():
         res = pulloff_arrays(sc.force, sc.piezo_height)
         z = (res["f_crit"] - sc.f_crit) / res["f_crit_err"]
         assert 0.8 < np.std(z) < 1.25, (snr, np.std(z))
-        # the noise estimate: white sigma (x 1.04 for the random-walk part of the generator)
-        assert np.median(res["noise"] / sc.noise) == pytest.approx(1.04, abs=0.05)
+        # the noise estimate: the generator's total sigma, white and random-walk parts in quadrature
+        assert np.median(res["noise"] / sc.noise) == pytest.approx(np.hypot(1.0, LF_FRACTION), abs=0.05)
         assert np.median(res["snr"] / snr) == pytest.approx(1.0, abs=0.08)
 
 
