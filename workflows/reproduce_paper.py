@@ -111,7 +111,11 @@ def fig4(rows, path: Path):
         ax.plot([], [], "ko", mfc="none", ms=5, label="captured (no rebound)")
         if liq == "M5":
             ax.plot([1.0], [20.0], "r*", ms=14, label="paper: ≈ 20 µJ at 1 m/s")
-        ax.set_title(f"{liq} (μ = {Scene.make(liq).liquid.viscosity * 1e3:g} mPa·s), d = 5.5 mm glass bead")
+        scene = Scene.make(liq)
+        ax.set_title(
+            f"{liq} (μ = {scene.liquid.viscosity * 1e3:g} mPa·s), "
+            f"d = {scene.d * 1e3:g} mm {scene.particle.name}"
+        )
         ax.set_xlabel("impact speed |v0| [m/s]")
         ax.set_ylabel("ΔE_wet [µJ]")
         ax.grid(alpha=0.3)
@@ -196,7 +200,8 @@ def fig_history(path: Path, delta=0.5e-3, v0=1.0):
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.suptitle(
-        f"One impact, d = 5.5 mm glass bead at {v0:g} m/s on a {delta * 1e3:g} mm film (paper Fig. 2 stages)"
+        f"One impact, d = {Scene().d * 1e3:g} mm {Scene().particle.name} at {v0:g} m/s "
+        f"on a {delta * 1e3:g} mm film (paper Fig. 2 stages)"
     )
     fig.savefig(path, dpi=130)
     plt.close(fig)
