@@ -10,6 +10,8 @@ __all__ = ["add_fit_parser", "add_report_parser", "cmd_fit", "cmd_report"]
 
 def add_fit_parser(sub) -> argparse.ArgumentParser:
     """Register the ``fit`` subcommand on an ``add_subparsers`` object."""
+    from .humidity import GEOMETRIES, LOSSES, MODELS
+
     p = sub.add_parser(
         "fit",
         help="fit the humidity law to the store's pull-off forces",
@@ -25,8 +27,8 @@ def add_fit_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--temperature", help='temperature, e.g. "20 degC"')
     p.add_argument("--diameter", help='particle diameter, e.g. "15.52 um"')
     p.add_argument("--liquid", help="condensing liquid (default water)")
-    p.add_argument("--model", default="auto", choices=["auto", "physical", "piecewise", "null"])
-    p.add_argument("--loss", default="linear", choices=["linear", "soft_l1", "huber", "cauchy"])
+    p.add_argument("--model", default="auto", choices=["auto", *MODELS])
+    p.add_argument("--loss", default="linear", choices=list(LOSSES))
     p.add_argument(
         "--f-sat",
         dest="f_sat",
@@ -34,7 +36,7 @@ def add_fit_parser(sub) -> argparse.ArgumentParser:
         choices=["fit", "fixed"],
         help="fit the saturation force or fix it to the geometry's value",
     )
-    p.add_argument("--geometry", default="equal-sphere", choices=["equal-sphere", "sphere-plate"])
+    p.add_argument("--geometry", default="equal-sphere", choices=list(GEOMETRIES))
     p.add_argument("--n-boot", dest="n_boot", type=int, default=400, help="bootstrap replicates")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     p.add_argument(

@@ -10,6 +10,8 @@ __all__ = ["add_run_parser", "cmd_run"]
 
 def add_run_parser(sub) -> argparse.ArgumentParser:
     """Register the ``run`` subcommand on an ``add_subparsers`` object."""
+    from .humidity import LOSSES, MODELS
+
     p = sub.add_parser(
         "run",
         help="every step on a session: ingest, pull-off, humidity law, store, report",
@@ -23,9 +25,9 @@ def add_run_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--report", dest="report_dir", help="report folder (default: report/ beside the store)")
     p.add_argument("--no-report", dest="report", action="store_false", help="skip the report")
     p.add_argument("--method", default=None, help="pull-off method (default: the library's default)")
-    p.add_argument("--model", default="auto", choices=["auto", "physical", "piecewise", "null"],
+    p.add_argument("--model", default="auto", choices=["auto", *MODELS],
                    help="humidity-law model (default: chosen by BIC)")
-    p.add_argument("--loss", default="linear", choices=["linear", "soft_l1", "huber", "cauchy"],
+    p.add_argument("--loss", default="linear", choices=list(LOSSES),
                    help="fit loss; soft_l1/huber/cauchy resist outliers")
     p.add_argument("--scheduler",
                    help='run the pull-off extraction on Dask: "local:N" or a scheduler address')
