@@ -50,7 +50,7 @@ from .model import (
     stage_params,
     state_scales,
 )
-from .solvers import FAILED, STEP_LIMIT, T_BOUND, StageSolution, get_backend, register_backend
+from .solvers import FAILED, STEP_LIMIT, T_BOUND, StageSolution, crossed, get_backend, register_backend
 
 __all__ = ["BatchBackend", "BatchResult", "OUTCOMES", "simulate_batch", "next_regime"]
 
@@ -214,13 +214,11 @@ class BatchBackend:
             g_new = np.array(
                 [np.broadcast_to(ev(t_new, y_new, p), (m,)) for ev in events], dtype=float
             ).reshape(len(events), m)
-            up = (g_old <= 0) & (g_new >= 0) & (g_old != g_new)
-            down = (g_old >= 0) & (g_new <= 0) & (g_old != g_new)
-            crossed = (up & (direction > 0)) | (down & (direction < 0)) | ((up | down) & (direction == 0))
-            crossed &= ~((g_old == 0.0) & (t == t_first)) & acc  # not the surface a stage restarted on
+            fired = crossed(g_old, g_new, direction)
+            fired &= ~((g_old == 0.0) & (t == t_first)) & acc  # not the surface a stage restarted on
             steps += acc
             nsteps[idx] += acc
-            fired_col = crossed.any(axis=0)
+            fired_col = fired.any(axis=0)
             done = fired_col.copy()
             if fired_col.any():
                 c = np.nonzero(fired_col)[0]
@@ -229,7 +227,7 @@ class BatchBackend:
                 best_x = np.full(c.size, np.inf)
                 best_k = np.full(c.size, -1)
                 for k, ev in enumerate(events):
-                    sel = np.nonzero(crossed[k, c])[0]
+                    sel = np.nonzero(fired[k, c])[0]
                     if not sel.size:
                         continue
                     cc = c[sel]

@@ -66,6 +66,7 @@ __all__ = [
     "register_backend",
     "get_backend",
     "take",
+    "crossed",
 ]
 
 #: Status: ``t_bound`` reached without an event.
@@ -234,14 +235,19 @@ def _h(ts, ys):
     return np.asarray(ts), np.stack(ys, axis=1)
 
 
-def _crossings(g_old: np.ndarray, g_new: np.ndarray, events) -> np.ndarray:
-    """Indices of events whose value crossed zero in their direction between two steps
-    (``scipy.integrate._ivp.ivp.find_active_events``' rule)."""
-    direction = np.array([getattr(ev, "direction", 0) for ev in events])
+def crossed(g_old, g_new, direction) -> np.ndarray:
+    """Where an event's value crossed zero in its ``direction`` (+1 up, -1 down, 0 either) between two
+    steps (``scipy.integrate._ivp.ivp.find_active_events``' rule); broadcasts, so every backend (one
+    impact or a batch) fires events by the same rule."""
     up = (g_old <= 0) & (g_new >= 0) & (g_old != g_new)
     down = (g_old >= 0) & (g_new <= 0) & (g_old != g_new)
-    mask = (up & (direction > 0)) | (down & (direction < 0)) | ((up | down) & (direction == 0))
-    return np.nonzero(mask)[0]
+    return (up & (direction > 0)) | (down & (direction < 0)) | ((up | down) & (direction == 0))
+
+
+def _crossings(g_old: np.ndarray, g_new: np.ndarray, events) -> np.ndarray:
+    """Indices of events whose value crossed zero in their direction between two steps."""
+    direction = np.array([getattr(ev, "direction", 0) for ev in events])
+    return np.nonzero(crossed(g_old, g_new, direction))[0]
 
 
 #: Method name -> backend. :func:`register_backend` adds the fast batch integrator here.
