@@ -156,9 +156,14 @@ def force_parts(h, v, p: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _sliding_acceleration(h, v):
+    """``dv/dt = -v^2 / (2 h)``: the acceleration that keeps ``v^2 h``, hence Re_f, constant."""
+    return -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
+
+
 def _sliding_alpha_raw(h, v, parts):
     """Unclipped Filippov weight of lubrication that keeps ``v^2 h`` constant."""
-    a_slide = -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
+    a_slide = _sliding_acceleration(h, v)
     need = parts["m_eff"] * a_slide - parts["other"] - parts["inertial"]
     den = parts["lub"] - parts["inertial"]
     den = np.where(np.abs(den) > TINY, den, TINY)
@@ -208,7 +213,7 @@ def _dS_sign_ok(h, v, p):
     """Which pure regime is consistent with its side of Re_f = 1 (see :func:`choose_regime`): compares
     each regime's acceleration with the sliding one, ``-v^2 / (2 h)``, that keeps ``v^2 h`` constant."""
     parts = force_parts(h, v, p)
-    a_s = -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
+    a_s = _sliding_acceleration(h, v)
     a_lub = (parts["other"] + parts["lub"]) / parts["m_eff"]
     a_in = (parts["other"] + parts["inertial"]) / parts["m_eff"]
     sv = np.sign(v)
