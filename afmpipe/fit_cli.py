@@ -11,6 +11,7 @@ __all__ = ["add_fit_parser", "add_report_parser", "cmd_fit", "cmd_report"]
 def add_fit_parser(sub) -> argparse.ArgumentParser:
     """Register the ``fit`` subcommand on an ``add_subparsers`` object."""
     from .humidity import GEOMETRIES, LOSSES, MODELS
+    from .pipeline import DEFAULT_STORE
 
     p = sub.add_parser(
         "fit",
@@ -21,7 +22,7 @@ def add_fit_parser(sub) -> argparse.ArgumentParser:
         'options override both. Quantities take units ("2.98 nm", "20 degC", "15.52 um"); '
         "bare numbers are SI.",
     )
-    p.add_argument("--store", default="processed/store.nc", help="store file (default: %(default)s)")
+    p.add_argument("--store", default=str(DEFAULT_STORE), help="store file (default: %(default)s)")
     p.add_argument("--session", help="session folder or session.toml for the session values")
     p.add_argument("--roughness", help='sample RMS roughness, e.g. "2.98 nm"')
     p.add_argument("--temperature", help='temperature, e.g. "20 degC"')
@@ -48,12 +49,14 @@ def add_fit_parser(sub) -> argparse.ArgumentParser:
 
 def add_report_parser(sub) -> argparse.ArgumentParser:
     """Register the ``report`` subcommand."""
+    from .pipeline import DEFAULT_STORE
+
     p = sub.add_parser(
         "report",
         help="write the HTML report (figures embedded), its PNGs and a JSON summary",
         description="Write report.html, the PNGs and summary.json from the store; prints the report's path.",
     )
-    p.add_argument("--store", default="processed/store.nc", help="store file (default: %(default)s)")
+    p.add_argument("--store", default=str(DEFAULT_STORE), help="store file (default: %(default)s)")
     p.add_argument("--out", help="output folder (default: report/ next to the store)")
     p.set_defaults(func=cmd_report)
     return p

@@ -11,6 +11,8 @@ __all__ = ["add_ingest_parser", "cmd_ingest", "reject_printer"]
 
 def add_ingest_parser(sub) -> argparse.ArgumentParser:
     """Register the ``ingest`` subcommand on an ``add_subparsers`` object."""
+    from .pipeline import DEFAULT_STORE
+
     p = sub.add_parser(
         "ingest",
         help="read a session's force curves and RH logs into the store",
@@ -20,7 +22,7 @@ def add_ingest_parser(sub) -> argparse.ArgumentParser:
         "is 1 if any file was rejected. Files already in the store are not read again.",
     )
     p.add_argument("session", help="session folder (holding session.toml) or the manifest itself")
-    p.add_argument("--store", default="processed/store.nc", help="store file (default: %(default)s)")
+    p.add_argument("--store", default=str(DEFAULT_STORE), help="store file (default: %(default)s)")
     p.add_argument("--strict", action="store_true",
                    help="stop at the first rejected file (exit 2, the store is left as it was)")
     p.set_defaults(func=cmd_ingest)

@@ -65,6 +65,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 def add_extract_parser(sub) -> argparse.ArgumentParser:
     """Register ``extract --store PATH [--method M]``."""
+    from .pipeline import DEFAULT_STORE
     from .pulloff import DEFAULT_METHOD, DEFAULT_MIN_SNR, METHODS
 
     p = sub.add_parser(
@@ -75,7 +76,7 @@ def add_extract_parser(sub) -> argparse.ArgumentParser:
         "retract curve, and write /quasi_static/curves. Methods: "
         + "; ".join(f"{k}: {v}" for k, v in METHODS.items()),
     )
-    p.add_argument("--store", default="processed/store.nc", help="store file (default: %(default)s)")
+    p.add_argument("--store", default=str(DEFAULT_STORE), help="store file (default: %(default)s)")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=sorted(METHODS),
                    help="pull-off method (default: %(default)s)")
     p.add_argument("--min-snr", type=float, default=DEFAULT_MIN_SNR,

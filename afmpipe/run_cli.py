@@ -11,6 +11,7 @@ __all__ = ["add_run_parser", "cmd_run"]
 def add_run_parser(sub) -> argparse.ArgumentParser:
     """Register the ``run`` subcommand on an ``add_subparsers`` object."""
     from .humidity import LOSSES, MODELS
+    from .pipeline import DEFAULT_STORE
 
     p = sub.add_parser(
         "run",
@@ -21,7 +22,7 @@ def add_run_parser(sub) -> argparse.ArgumentParser:
         "saturation force and the report's path. Exit code 1 if any input file was rejected.",
     )
     p.add_argument("session", help="session folder (holding session.toml) or the manifest itself")
-    p.add_argument("--store", default="processed/store.nc", help="store file (default: %(default)s)")
+    p.add_argument("--store", default=str(DEFAULT_STORE), help="store file (default: %(default)s)")
     p.add_argument("--report", dest="report_dir", help="report folder (default: report/ beside the store)")
     p.add_argument("--no-report", dest="report", action="store_false", help="skip the report")
     p.add_argument("--method", default=None, help="pull-off method (default: the library's default)")
