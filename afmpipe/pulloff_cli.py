@@ -16,6 +16,12 @@ CURVES = "/quasi_static/curves"
 
 def add_synth_parser(sub) -> argparse.ArgumentParser:
     """Register ``synth OUT_DIR``."""
+    import inspect
+
+    from .synth import generate_session
+
+    # the generator's own defaults, so that the command's defaults regenerate raw_data/demo_session
+    d = {k: v.default for k, v in inspect.signature(generate_session).parameters.items()}
     p = sub.add_parser(
         "synth",
         help="generate a synthetic session with known truth",
@@ -25,16 +31,18 @@ def add_synth_parser(sub) -> argparse.ArgumentParser:
         "truth_curves.csv) that the pipeline never reads. The defaults regenerate raw_data/demo_session.",
     )
     p.add_argument("out_dir", help="session folder to write")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
-    p.add_argument("--n-curves", type=int, default=240, help="curves in total (default: %(default)s)")
-    p.add_argument("--snr", type=float, default=40.0,
+    p.add_argument("--seed", type=int, default=d["seed"], help="random seed (default: %(default)s)")
+    p.add_argument("--n-curves", type=int, default=d["n_curves"],
+                   help="curves in total (default: %(default)s)")
+    p.add_argument("--snr", type=float, default=d["snr"],
                    help="S/N of the weakest pull-off, f0 / noise (default: %(default)s)")
-    p.add_argument("--n-samples", type=int, default=360, help="samples per segment (default: %(default)s)")
-    p.add_argument("--afm-timezone", default="Asia/Shanghai", help="AFM clock zone (default: %(default)s)")
-    p.add_argument("--afm-clock-offset", type=float, default=-7.5,
+    p.add_argument("--n-samples", type=int, default=d["n_samples"],
+                   help="samples per segment (default: %(default)s)")
+    p.add_argument("--afm-timezone", default=d["afm_timezone"], help="AFM clock zone (default: %(default)s)")
+    p.add_argument("--afm-clock-offset", type=float, default=d["afm_clock_offset"],
                    help="AFM clock minus true time [s] (default: %(default)s)")
-    p.add_argument("--rh-timezone", default="UTC", help="RH logger PC zone (default: %(default)s)")
-    p.add_argument("--rh-clock-offset", type=float, default=42.0,
+    p.add_argument("--rh-timezone", default=d["rh_timezone"], help="RH logger PC zone (default: %(default)s)")
+    p.add_argument("--rh-clock-offset", type=float, default=d["rh_clock_offset"],
                    help="RH logger PC clock minus true time [s] (default: %(default)s)")
     p.set_defaults(func=cmd_synth)
     return p
