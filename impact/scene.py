@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -456,10 +457,12 @@ def solve(
     if pl.model == "budget":
         v2 = scene.e_dry * abs(v0)
         v3 = math.sqrt(max(v2**2 - 2 * de_budget / m, 0.0))
-        de_wet = 0.5 * m * (v2**2 - v3**2)
+        # the budget has no stage I speed change (v1 = v0); the energies by ImpactResult's formulas
+        ends = SimpleNamespace(mass=m, v0=v0, v1=v0, v2=v2, v3=v3)
+        de_wet, de_wet_paper = ImpactResult.de_wet.fget(ends), ImpactResult.de_wet_paper.fget(ends)
         return Result(
-            v0, v0, v2, v3, de_wet, 0.5 * m * (v0**2 - v3**2 - v2**2 + v0**2), de_budget, de_budget,
-            v3 / max(abs(v0), fl.TINY), scene.stokes, "rebound" if v3 > 0 else "captured", (), 0, e0,
+            v0, v0, v2, v3, de_wet, de_wet_paper, de_budget, de_budget,
+            ImpactResult.e_wet.fget(ends), scene.stokes, "rebound" if v3 > 0 else "captured", (), 0, e0,
             dict.fromkeys(WORK_TERMS, math.nan), 0.0, "budget", pl.dropped, pl.reason, "closed form", 0.0,
             time.perf_counter() - t_start,
         )  # fmt: skip

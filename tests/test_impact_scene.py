@@ -81,6 +81,10 @@ def test_budget_choice_reports_the_budget_numbers():
     assert r.model == "budget" and r.nfev == 0
     assert r.de_wet == pytest.approx(r.de_budget)
     assert r.e_wet == pytest.approx(r.v3 / abs(r.v0))
+    # no stage I in the budget (v1 = v0); the printed formula of the paper, written out
+    m = 2 * r.e0 / r.v0**2
+    assert r.v1 == r.v0 and r.v2 == pytest.approx(-0.985 * r.v1)
+    assert r.de_wet_paper == pytest.approx(0.5 * m * (r.v0**2 - r.v3**2 - r.v2**2 + r.v1**2))
 
 
 def test_a_scene_whose_stall_depends_on_a_small_term_keeps_it():
