@@ -99,20 +99,11 @@ def calibrate(
         Recorded as the new values' source.
     """
     out = curves.copy()
-    if spring_constant is not None:
-        out["spring_constant"] = (
-            "curve",
-            np.broadcast_to(np.asarray(spring_constant, float), out.sizes["curve"]).copy(),
-            out["spring_constant"].attrs,
-        )
-        out["spring_constant_source"] = ("curve", np.full(out.sizes["curve"], source, dtype=object))
-    if sensitivity is not None:
-        out["sensitivity"] = (
-            "curve",
-            np.broadcast_to(np.asarray(sensitivity, float), out.sizes["curve"]).copy(),
-            out["sensitivity"].attrs,
-        )
-        out["sensitivity_source"] = ("curve", np.full(out.sizes["curve"], source, dtype=object))
+    n = out.sizes["curve"]
+    for name, value in (("spring_constant", spring_constant), ("sensitivity", sensitivity)):
+        if value is not None:
+            out[name] = ("curve", np.broadcast_to(np.asarray(value, float), n).copy(), out[name].attrs)
+            out[f"{name}_source"] = ("curve", np.full(n, source, dtype=object))
     factor = force_factor(out["raw_unit"].values, out["spring_constant"].values, out["sensitivity"].values)
     out["force"] = (
         ("curve", "sample"),

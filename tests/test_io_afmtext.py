@@ -45,6 +45,9 @@ def test_round_trip_volts(tmp_path):
     # recalibration needs no re-read
     ds2 = calibrate(ds, spring_constant=20.0)
     np.testing.assert_allclose(ds2.force[0], ds.force[0] / 2)
+    ds3 = calibrate(ds, sensitivity=25e-9, source="recalibrated")  # F = V s k
+    np.testing.assert_allclose(ds3.force[0], d * 25e-9 * 40.0, rtol=1e-9, atol=1e-20)
+    assert ds3.sensitivity_source.item() == "recalibrated" and ds3.spring_constant_source.item() == "file"
 
 
 def test_units_and_aware_time(tmp_path):
