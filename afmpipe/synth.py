@@ -372,7 +372,7 @@ def generate_session(
     f_sat: float | None = None,
     roughness: float = 2.98e-9,
     diameter: float = 15.52e-6,
-    temperature: float = 293.15,
+    temperature: float = materials.LIQUIDS["water"].temperature,
     liquid: str = "water",
     scatter: float = 0.05,
     spring_constant: float = 40.0,
@@ -411,7 +411,8 @@ def generate_session(
         Truth law (:func:`afmpipe.humidity.physical_law`): force at RH 0 [N], low-RH growth
         [N per percent], capillary saturation [N] (None = pi gamma d), roughness R_q [m].
     diameter, temperature, liquid
-        Probe diameter [m], session temperature [K], condensing liquid (:mod:`afmpipe.materials`).
+        Probe diameter [m], session temperature [K] (default: where water's tabulated values hold),
+        condensing liquid (:mod:`afmpipe.materials`).
     scatter
         Log-normal curve-to-curve scatter of F_crit (sigma of ln F).
     spring_constant, sensitivity
