@@ -248,6 +248,8 @@ def headline(
     log=print,
 ) -> dict[str, Any]:
     """Time the headline sweep both ways (see the module docstring); returns the JSON-ready result."""
+    from .sweep import _DEFAULT_CHUNK
+
     base = _pick(rows, "RK45", TARGET_ERROR)
     if base is None:
         base = min((r for r in rows if r["method"] == "RK45"), key=lambda r: r["error"])
@@ -274,8 +276,8 @@ def headline(
         fast_wall.append(time.perf_counter() - w)
         fast_cpu.append(time.process_time() - c)
         log(
-            f"fast batch integrator (blocks of 4096, as impact sweep runs), rtol {fast['rtol']:g}: "
-            f"{n} impacts in {fast_wall[-1]:.2f} s (cpu {fast_cpu[-1]:.2f} s)"
+            f"fast batch integrator (blocks of {_DEFAULT_CHUNK}, as impact sweep runs), "
+            f"rtol {fast['rtol']:g}: {n} impacts in {fast_wall[-1]:.2f} s (cpu {fast_cpu[-1]:.2f} s)"
         )
         return res
 
