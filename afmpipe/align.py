@@ -47,6 +47,20 @@ def local_times_to_utc(
 
     Nonexistent times (spring-forward gap) are shifted forward, ambiguous ones (fall-back hour)
     are resolved by order where possible (pandas ``ambiguous="infer"``), else as DST.
+
+    Parameters
+    ----------
+    local
+        Naive wall-clock times (anything ``datetime64[ns]`` accepts).
+    timezone
+        IANA zone of the clock, e.g. ``"Asia/Shanghai"``.
+    clock_offset
+        The clock minus true time [s]; subtracted after the zone conversion.
+
+    Returns
+    -------
+    ndarray
+        UTC ``datetime64[ns]``, same length as ``local``.
     """
     import pandas as pd
 
@@ -141,6 +155,22 @@ def rh_at(
     Linear between the two neighbouring samples when they are at most ``max_gap`` apart; otherwise
     (a long gap, or beyond either end of the log) the nearest sample's value if it is within
     ``max_gap / 2``, else NaN. Never extrapolated across a long gap.
+
+    Parameters
+    ----------
+    times
+        Where to evaluate (UTC ``datetime64[ns]``).
+    log_time
+        Sample times of the log (UTC ``datetime64[ns]``).
+    values
+        The log's values at ``log_time`` (non-finite samples are ignored).
+    max_gap
+        Longest span [s] interpolated across.
+
+    Returns
+    -------
+    ndarray
+        float, shape of ``times``.
     """
     times = np.asarray(times, "datetime64[ns]")
     out = np.full(times.shape, np.nan)

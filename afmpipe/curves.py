@@ -68,7 +68,22 @@ def quality_attrs() -> dict:
 
 
 def force_factor(raw_unit: np.ndarray, spring_constant: np.ndarray, sensitivity: np.ndarray) -> np.ndarray:
-    """Newtons per raw unit, per curve: V -> sens*k, m -> k, N -> 1 (NaN where a value is missing)."""
+    """Newtons per raw unit, per curve: V -> sens*k, m -> k, N -> 1 (NaN where a value is missing).
+
+    Parameters
+    ----------
+    raw_unit
+        ``"V"``, ``"m"`` or ``"N"`` per curve; any other unit gives NaN.
+    spring_constant
+        k [N/m] per curve.
+    sensitivity
+        Deflection sensitivity s [m/V] per curve.
+
+    Returns
+    -------
+    ndarray
+        F per raw unit, per curve.
+    """
     raw_unit = np.asarray(raw_unit).astype(str)
     k = np.asarray(spring_constant, dtype=float)
     s = np.asarray(sensitivity, dtype=float)
