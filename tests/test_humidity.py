@@ -18,6 +18,7 @@ from afmpipe.constants import GAS_CONSTANT
 from afmpipe.curves import QUALITY_FLAGS
 from afmpipe.errors import DataError, MetadataError
 from afmpipe.humidity import (
+    MIN_LEVELS_PER_SIDE,
     MODELS,
     capillary_fraction,
     kelvin_critical_rh,
@@ -235,10 +236,15 @@ def test_too_few_plateaus_fall_back_to_the_null():
 
 def test_physical_fit_on_data_whose_breakpoint_is_at_the_top_is_rejected():
     """Only one plateau above the breakpoint: the two-regime law is not supported."""
-    data = generate(4, levels=(2, 10, 20, 30, 40, 50, 60, 65, 72))
+    levels = np.array([2, 10, 20, 30, 40, 50, 60, 65, 72])
+    data = generate(4, levels=tuple(levels))
     res = fit_rh_law(data, roughness=RQ, diameter=D, model="auto", n_boot=0)
     assert res.fits["physical"].eligible is False or res.rh_c_fit < 72
-    assert res.model in ("null", "physical", "piecewise")
+    assert res.fits[res.model].eligible  # the chosen model is one that passed the checks
+    for name, fit in res.fits.items():  # an accepted breakpoint has plateaus on both sides
+        if MODELS[name].breakpoint and fit.eligible:
+            c = fit.values["rh_c"]
+            assert min((levels > c).sum(), (levels < c).sum()) >= MIN_LEVELS_PER_SIDE, (name, c)
 
 
 @pytest.mark.parametrize("seed", range(5))
