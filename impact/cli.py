@@ -115,6 +115,8 @@ def _scene_help(key: str, unit: str, text: str) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser; each subcommand sets ``func``."""
+    from .model import MAX_STEPS
+
     parser = argparse.ArgumentParser(
         prog="impact",
         description="Dynamic model of a particle striking a wet wall: simulate, sweep, benchmark.",
@@ -141,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--rtol", type=float, default=None, help="integrator rtol (default from --tol, else 1e-8)")
     p.add_argument(
-        "--max-steps", type=int, default=200_000, help="bound on integrator steps (default 200000)"
+        "--max-steps", type=int, default=MAX_STEPS, help=f"bound on integrator steps (default {MAX_STEPS})"
     )
     p.add_argument("--json", action="store_true", help="print the result as JSON (SI units)")
     p.set_defaults(func=_cmd_simulate)

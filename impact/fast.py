@@ -42,7 +42,10 @@ from . import model
 from .forces import TINY, WORK_TERMS
 from .model import (
     IMPACT_KEYS,
+    MAX_STEPS,
+    MAX_SWITCHES,
     STAGE_EVENTS,
+    STAGE_TIME_LIMIT,
     choose_regime,
     initial_state,
     next_regime,
@@ -413,10 +416,10 @@ def simulate_batch(
     method: str = "batch",
     rtol: float = 1e-8,
     atol: float | None = None,
-    max_steps: int = 200_000,
-    max_switches: int = 100,
+    max_steps: int = MAX_STEPS,
+    max_switches: int = MAX_SWITCHES,
     terms: Iterable[str] | None = None,
-    t_bound: float = 1.0e4,
+    t_bound: float = STAGE_TIME_LIMIT,
 ) -> BatchResult:
     """Chain stages I, II, III for a batch of impacts (impact parameters of :data:`impact.model.IMPACT_KEYS`,
     each a float or an array; they broadcast to ``N`` impacts).

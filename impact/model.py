@@ -85,6 +85,9 @@ __all__ = [
     "initial_state",
     "ImpactResult",
     "simulate",
+    "MAX_STEPS",
+    "MAX_SWITCHES",
+    "STAGE_TIME_LIMIT",
 ]
 
 N_WORK = len(WORK_TERMS)
@@ -104,6 +107,12 @@ IMPACT_KEYS: tuple[str, ...] = (
     "r", "rho_s", "g", "rho_f", "gamma", "mu", "h_r", "V_b", "geometry",
     "beta1", "theta1", "beta3", "theta3", "delta", "v0", "e_dry",
 )  # fmt: skip
+
+#: Default bounds of a solve (both drivers, :func:`simulate` and :func:`impact.fast.simulate_batch`):
+#: accepted steps over the whole impact, regime switches per stage, stage-local time [s].
+MAX_STEPS = 200_000
+MAX_SWITCHES = 100
+STAGE_TIME_LIMIT = 1.0e4
 
 _SURFACE_EPS = 1e-8  # |(Re_f - 1)/(Re_f + 1)| below this counts as "on the switching surface"
 
@@ -401,10 +410,10 @@ def simulate(
     method: str = "RK45",
     rtol: float = 1e-8,
     atol: float | None = None,
-    max_steps: int = 200_000,
-    max_switches: int = 100,
+    max_steps: int = MAX_STEPS,
+    max_switches: int = MAX_SWITCHES,
     terms: Iterable[str] | None = None,
-    t_bound: float = 1.0e4,
+    t_bound: float = STAGE_TIME_LIMIT,
     history: bool = False,
 ) -> ImpactResult:
     """Chain stages I, II, III for one impact (scalar impact parameters, :data:`IMPACT_KEYS`).

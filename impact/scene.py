@@ -35,7 +35,7 @@ from afmpipe.materials import Liquid, Solid, liquid, solid
 from . import budget
 from . import forces as fl
 from .forces import WORK_TERMS
-from .model import ImpactResult, simulate
+from .model import MAX_STEPS, ImpactResult, simulate
 
 __all__ = [
     "Scene", "Plan", "Result", "work_bounds", "first_order", "plan", "solve", "GEOMETRIES",
@@ -435,7 +435,7 @@ def solve(
     *,
     method: str = "LSODA",
     rtol: float | None = None,
-    max_steps: int = 200_000,
+    max_steps: int = MAX_STEPS,
     history: bool = False,
 ) -> Result:
     """Simulate ``scene`` with the model :func:`plan` picks for ``tol`` (``None``: the full model).

@@ -39,7 +39,7 @@ from afmpipe.materials import Liquid
 from . import budget
 from . import forces as fl
 from .fast import OUTCOMES, simulate_batch
-from .model import IMPACT_KEYS
+from .model import IMPACT_KEYS, MAX_STEPS
 from .scene import Scene
 
 __all__ = [
@@ -244,7 +244,7 @@ def sweep(
     chunk: int = _DEFAULT_CHUNK,
     scheduler: str | Any | None = None,
     progress: bool | None = None,
-    max_steps: int = 200_000,
+    max_steps: int = MAX_STEPS,
     terms: Iterable[str] | None = None,
     **axes: Sequence[Any],
 ) -> xr.Dataset:
