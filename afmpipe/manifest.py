@@ -376,6 +376,15 @@ def _file_groups(root: _Table, name: str, *, required: bool) -> tuple[FileGroup,
     return tuple(groups)
 
 
+def _named(lookup, name: str, key: str, source):
+    """``lookup(name)`` from :mod:`afmpipe.materials`; its error names the manifest file and the key."""
+    try:
+        return lookup(name, key=key)
+    except ManifestError as exc:
+        exc.path = None if source is None else str(source)
+        raise
+
+
 def parse_manifest(data: Mapping[str, Any], root: Path, *, source: Path | None = None) -> Session:
     """Validate a parsed manifest.
 
@@ -414,7 +423,7 @@ def parse_manifest(data: Mapping[str, Any], root: Path, *, source: Path | None =
     diameter = p.quantity("diameter", "m", required=True)
     if not diameter > 0:
         raise ManifestError("diameter must be positive", path=source, key="probe.diameter")
-    probe_material = materials.solid(p.string("material", default="SiO2"), key="probe.material")
+    probe_material = _named(materials.solid, p.string("material", default="SiO2"), "probe.material", source)
     k = p.quantity("spring_constant", "N/m", required=False)
     sens = p.quantity("deflection_sensitivity", "m/V", required=False)
     for key, v in (("spring_constant", k), ("deflection_sensitivity", sens)):
@@ -432,7 +441,9 @@ def parse_manifest(data: Mapping[str, Any], root: Path, *, source: Path | None =
     probe = Probe(diameter, probe_material, k, sens, calibration)
 
     sm = top.table("sample", required=True)
-    sample_material = materials.solid(sm.string("material", default="soda-lime glass"), key="sample.material")
+    sample_material = _named(
+        materials.solid, sm.string("material", default="soda-lime glass"), "sample.material", source
+    )
     roughness = sm.quantity("roughness_rms", "m", required=True)
     if not roughness > 0:
         raise ManifestError("roughness_rms must be positive", path=source, key="sample.roughness_rms")
@@ -440,7 +451,7 @@ def parse_manifest(data: Mapping[str, Any], root: Path, *, source: Path | None =
     sample = Sample(sample_material, roughness)
 
     lq = top.table("liquid")
-    liq = materials.liquid(lq.string("name", default="water"), key="liquid.name")
+    liq = _named(materials.liquid, lq.string("name", default="water"), "liquid.name", source)
     overrides = {}
     for attr, unit in (
         ("density", "kg/m^3"),

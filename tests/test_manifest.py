@@ -8,7 +8,7 @@ import textwrap
 import pytest
 
 from afmpipe import materials
-from afmpipe.errors import AfmpipeError, ManifestError
+from afmpipe.errors import ManifestError
 from afmpipe.manifest import read_manifest
 
 GOOD = """
@@ -77,10 +77,14 @@ def test_defaults(tmp_path):
 
 
 def test_liquid_override_records_source(tmp_path):
+    table = materials.liquid("water")
+    table_gamma = table.surface_tension
     s = read_manifest(write(tmp_path, GOOD + '\n[liquid]\nname = "water"\nsurface_tension = "72.74 mN/m"\n'))
-    assert s.liquid.surface_tension == pytest.approx(72.74e-3)
+    assert s.liquid.surface_tension == pytest.approx(72.74e-3) != table_gamma
     assert s.liquid.sources["surface_tension"] == "manifest"
-    assert materials.liquid("water").surface_tension == 73.0e-3  # the table itself is untouched
+    # the table itself is untouched
+    assert materials.liquid("water") is table and table.surface_tension == table_gamma
+    assert table.sources["surface_tension"] != "manifest"
 
 
 def test_temperature_in_fahrenheit_and_kelvin(tmp_path):
@@ -125,7 +129,7 @@ def test_errors_name_the_key(tmp_path, edit, key, fragment):
     assert err.key == key
     assert fragment.lower() in err.one_line().lower()
     assert "\n" not in err.one_line()
-    assert isinstance(err, AfmpipeError) and isinstance(err, Exception)
+    assert str(tmp_path / "session.toml") in err.one_line()  # names the file as well as the key
 
 
 def test_missing_section_shows_example(tmp_path):
