@@ -135,11 +135,13 @@ def build_parser() -> argparse.ArgumentParser:
     for opt, (key, unit, text) in SCENE_OPTIONS.items():
         p.add_argument(opt, metavar="Q", help=_scene_help(key, unit, text))
     p.add_argument("--bridge-geometry", default="sphere-sphere", choices=("sphere-sphere", "sphere-plate"))
+    from .scene import DEFAULT_METHOD
     p.add_argument(
         "--tol", type=float, default=None, help="accepted error as a fraction of E0 (default: full model)"
     )
     p.add_argument(
-        "--method", default="RK45", help="integrator: RK45, DOP853, Radau, BDF, LSODA (default RK45)"
+        "--method", default=DEFAULT_METHOD,
+        help=f"integrator: RK45, DOP853, Radau, BDF, LSODA, batch (default {DEFAULT_METHOD})"
     )
     p.add_argument("--rtol", type=float, default=None, help="integrator rtol (default from --tol, else 1e-8)")
     p.add_argument(

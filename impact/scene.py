@@ -429,11 +429,16 @@ def _default_rtol(tol: float | None) -> float:
     return 1e-8 if tol is None else float(min(1e-4, max(1e-12, 1e-2 * tol)))
 
 
+#: The integrator :func:`solve` (and ``impact simulate``) use by default: LSODA switches to a stiff
+#: method on viscous creeping impacts, where RK45 needs about 15 times more evaluations.
+DEFAULT_METHOD = "LSODA"
+
+
 def solve(
     scene: Scene,
     tol: float | None = None,
     *,
-    method: str = "LSODA",
+    method: str = DEFAULT_METHOD,
     rtol: float | None = None,
     max_steps: int = MAX_STEPS,
     history: bool = False,
