@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import errno
 import glob as globmod
-import hashlib
 import json
 import os
 import stat
@@ -28,6 +27,7 @@ from .errors import AfmpipeError, FormatError, StoreError
 from .io import concat_curves, empty_curves, read_curves
 from .io.rhlog import read_rh_logs
 from .manifest import MANIFEST_NAME, FileGroup, Session, read_manifest
+from .store import sha256_file
 
 __all__ = [
     "IngestResult",
@@ -79,14 +79,6 @@ class IngestResult:
     def n_rejected(self) -> int:
         """Number of rejected files."""
         return int(self.rejected.sizes.get("rejected", 0))
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while block := fh.read(1 << 20):
-            h.update(block)
-    return h.hexdigest()
 
 
 _Files = list[tuple[str, Path, FileGroup]]
@@ -255,7 +247,7 @@ def read_session(
             reject(rel, FormatError(why, path=rel, hint="remove it, or narrow the glob in session.toml"))
             continue
         try:
-            sha = _sha256(path)
+            sha = sha256_file(path)
         except OSError as exc:
             reject(rel, FormatError(f"cannot read the file ({exc.strerror})", path=rel))
             continue
@@ -290,7 +282,7 @@ def read_session(
     log_files = [f for f in log_files if _not_regular(f[1]) is None]
     for rel, path, _ in log_files:
         try:
-            inputs[rel] = _sha256(path)
+            inputs[rel] = sha256_file(path)
         except OSError:
             pass
     rh_log, rh_rejected = read_rh_logs([(p, g) for _, p, g in log_files], names=[r for r, _, _ in log_files])
