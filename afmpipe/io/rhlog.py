@@ -224,6 +224,22 @@ def _parse_csv_map(data: bytes, path, columns: dict, options) -> tuple:
 def parse_rh_log(path, data: bytes | None = None, group=None) -> xr.Dataset:
     """One RH log file -> Dataset (dim ``time`` UTC, ``rh``, ``temperature``, ``valid``), cleaned.
 
+    Parameters
+    ----------
+    path
+        The log file (named in errors; read when ``data`` is None).
+    data
+        The file's bytes, if already read.
+    group
+        The manifest's ``[[rh_logs]]`` entry (format, timezone, clock offset, column map), or None
+        for the defaults (format sniffed, UTC, no offset).
+
+    Returns
+    -------
+    xr.Dataset
+        ``rh`` [percent] and ``temperature`` [K] on dim ``time`` (UTC ``datetime64[ns]``, sorted,
+        duplicates removed), ``valid`` per sample.
+
     Raises
     ------
     FormatError
@@ -301,7 +317,20 @@ def empty_rh_log() -> xr.Dataset:
 
 
 def read_rh_log(path, group=None) -> xr.Dataset:
-    """Read one RH log file (see the module docstring)."""
+    """Read one RH log file (see the module docstring).
+
+    Parameters
+    ----------
+    path
+        The log file.
+    group
+        The manifest's ``[[rh_logs]]`` entry, or None for the defaults.
+
+    Returns
+    -------
+    xr.Dataset
+        As :func:`parse_rh_log`.
+    """
     return parse_rh_log(path, None, group)
 
 
