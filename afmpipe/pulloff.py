@@ -70,6 +70,9 @@ METHODS: Mapping[str, str] = {
 DEFAULT_METHOD = "fit"
 #: S/N below which a curve gets the ``low_snr`` quality bit.
 DEFAULT_MIN_SNR = 5.0
+#: Smallest rupture event counted: this fraction of F_crit and this multiple of the block noise.
+DEFAULT_EVENT_FRACTION = 0.1
+DEFAULT_EVENT_SIGMA = 5.0
 
 #: Per-curve variables copied from the force-curve Dataset to the result when present.
 CARRIED_VARIABLES = (
@@ -299,8 +302,8 @@ def pulloff_arrays(
     *,
     method: str = DEFAULT_METHOD,
     min_snr: float = DEFAULT_MIN_SNR,
-    event_fraction: float = 0.1,
-    event_sigma: float = 5.0,
+    event_fraction: float = DEFAULT_EVENT_FRACTION,
+    event_sigma: float = DEFAULT_EVENT_SIGMA,
 ) -> dict[str, np.ndarray]:
     """Pull-off of curves of one length held in plain arrays (the vectorised core).
 
@@ -667,8 +670,8 @@ def extract_pulloff(
     method: str = DEFAULT_METHOD,
     *,
     min_snr: float = DEFAULT_MIN_SNR,
-    event_fraction: float = 0.1,
-    event_sigma: float = 5.0,
+    event_fraction: float = DEFAULT_EVENT_FRACTION,
+    event_sigma: float = DEFAULT_EVENT_SIGMA,
 ) -> xr.Dataset:
     """Pull-off force of every curve of a force-curve Dataset (SPEC section 4).
 
