@@ -437,12 +437,16 @@ def read_group(path: str | os.PathLike[str], group: str) -> xr.Dataset:
         If the group is absent (the message lists the groups present).
     """
     group = _normalize_group(group)
-    tree = open_store(path)
-    try:
-        return tree[group].to_dataset(inherit=False)
-    except KeyError:
-        present = ", ".join(list_groups(tree)) or "none"
-        raise StoreError(f"no group {group} (groups present: {present})", path=path) from None
+    path = Path(path)
+    if not path.exists():
+        raise StoreError("no store here", path=path, hint="run `afmpipe run SESSION --store PATH` first")
+    try:  # only this group is read and decoded, not the whole tree
+        with xr.open_dataset(path, group=group, engine="netcdf4") as ds:
+            return ds.load()
+    except (OSError, KeyError, ValueError):
+        tree = open_store(path)  # absent group (or unreadable file: open_store says which)
+    present = ", ".join(list_groups(tree)) or "none"
+    raise StoreError(f"no group {group} (groups present: {present})", path=path)
 
 
 def list_groups(tree: xr.DataTree) -> list[str]:
