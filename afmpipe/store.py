@@ -140,7 +140,7 @@ def _normalize_group(group: str) -> str:
     return "/" + "/".join(parts)
 
 
-def _clean_attrs(attrs: Mapping[str, Any], where: str) -> dict[str, Any]:
+def _clean_attrs(attrs: Mapping[str, Any]) -> dict[str, Any]:
     """netCDF attributes: strings, numbers, 1-d numeric arrays; bools become ints, dicts JSON."""
     out: dict[str, Any] = {}
     for k, v in attrs.items():
@@ -158,12 +158,12 @@ def _clean_attrs(attrs: Mapping[str, Any], where: str) -> dict[str, Any]:
     return out
 
 
-def _prepare(ds: xr.Dataset, group: str) -> xr.Dataset:
+def _prepare(ds: xr.Dataset) -> xr.Dataset:
     """Attributes made storable and an encoding chosen for every variable of a new group."""
     ds = ds.copy()
-    ds.attrs = _clean_attrs(ds.attrs, group)
-    for name, var in ds.variables.items():
-        var.attrs = _clean_attrs(var.attrs, f"{group}/{name}")
+    ds.attrs = _clean_attrs(ds.attrs)
+    for var in ds.variables.values():
+        var.attrs = _clean_attrs(var.attrs)
         enc = {
             k: v
             for k, v in var.encoding.items()
@@ -321,7 +321,7 @@ def write_groups(
                     continue
                 nodes[p] = node.to_dataset(inherit=False)
         for g, ds in new.items():
-            ds = _prepare(ds, g)
+            ds = _prepare(ds)
             ds.attrs.update({k: v for k, v in prov.items() if k not in ds.attrs or k == "written_utc"})
             nodes[g] = ds
         root = xr.Dataset(attrs={"title": "afmpipe study store", "Conventions": "CF-1.10"})
