@@ -1546,34 +1546,38 @@ def fit_store(
     **kwargs
         Passed to :func:`fit_rh_law`.
     """
-    from .store import read_group, write_group
+    from contextlib import nullcontext
 
-    curves = read_group(store, CURVES_GROUP)
-    params: dict[str, Any] = fit_kwargs_from_parameters(curves.attrs.get("parameters"))
-    source = "store parameters" if params else "none"
-    if session is not None:
-        if not hasattr(session, "sample"):
-            from .manifest import read_manifest
+    from .store import read_group, store_lock, write_group
 
-            session = read_manifest(session)
-        params.update(fit_kwargs_from_session(session))
-        source = "session manifest"
-    given = {k: v for k, v in kwargs.items() if v is not None}
-    params.update(given)
-    result = fit_rh_law(curves, **params)
-    if write:
-        settings = {
-            k: (v.name if isinstance(v, materials.Liquid) else v)
-            for k, v in params.items()
-            if isinstance(v, (int, float, str, bool, materials.Liquid))
-        }
-        settings["session_values_from"] = source
-        inputs = {}
-        raw_inputs = curves.attrs.get("inputs_sha256")
-        if isinstance(raw_inputs, str):
-            try:
-                inputs = json.loads(raw_inputs)
-            except json.JSONDecodeError:
-                inputs = {}
-        write_group(store, RH_LAW_GROUP, result.to_dataset(), parameters=settings, inputs=inputs)
+    # a read-modify-write holds the lock so that no other writer comes in between
+    with store_lock(store) if write else nullcontext():
+        curves = read_group(store, CURVES_GROUP)
+        params: dict[str, Any] = fit_kwargs_from_parameters(curves.attrs.get("parameters"))
+        source = "store parameters" if params else "none"
+        if session is not None:
+            if not hasattr(session, "sample"):
+                from .manifest import read_manifest
+
+                session = read_manifest(session)
+            params.update(fit_kwargs_from_session(session))
+            source = "session manifest"
+        given = {k: v for k, v in kwargs.items() if v is not None}
+        params.update(given)
+        result = fit_rh_law(curves, **params)
+        if write:
+            settings = {
+                k: (v.name if isinstance(v, materials.Liquid) else v)
+                for k, v in params.items()
+                if isinstance(v, (int, float, str, bool, materials.Liquid))
+            }
+            settings["session_values_from"] = source
+            inputs = {}
+            raw_inputs = curves.attrs.get("inputs_sha256")
+            if isinstance(raw_inputs, str):
+                try:
+                    inputs = json.loads(raw_inputs)
+                except json.JSONDecodeError:
+                    inputs = {}
+            write_group(store, RH_LAW_GROUP, result.to_dataset(), parameters=settings, inputs=inputs)
     return result

@@ -111,22 +111,23 @@ def extract_store(store: str, method: str | None = None, min_snr: float | None =
         The result of :func:`afmpipe.pulloff.extract_pulloff`, as written.
     """
     from .pulloff import DEFAULT_METHOD, DEFAULT_MIN_SNR, extract_pulloff
-    from .store import read_group, write_group
+    from .store import read_group, store_lock, write_group
 
     method = method or DEFAULT_METHOD
     min_snr = DEFAULT_MIN_SNR if min_snr is None else min_snr
-    fc = read_group(store, FORCE_CURVES)
-    res = extract_pulloff(fc, method=method, min_snr=min_snr)
-    try:
-        inputs = json.loads(fc.attrs.get("inputs_sha256", "{}"))
-        params = json.loads(fc.attrs.get("parameters", "{}"))
-    except (TypeError, ValueError):
-        inputs, params = {}, {}
-    params = {**params, "pulloff_method": method, "min_snr": min_snr,
-              "event_fraction": res.attrs["event_fraction"], "event_sigma": res.attrs["event_sigma"]}
-    if "session" in fc.attrs:
-        res.attrs["session"] = fc.attrs["session"]
-    write_group(store, CURVES, res, parameters=params, inputs=inputs)
+    with store_lock(store):  # read-modify-write: no other writer in between
+        fc = read_group(store, FORCE_CURVES)
+        res = extract_pulloff(fc, method=method, min_snr=min_snr)
+        try:
+            inputs = json.loads(fc.attrs.get("inputs_sha256", "{}"))
+            params = json.loads(fc.attrs.get("parameters", "{}"))
+        except (TypeError, ValueError):
+            inputs, params = {}, {}
+        params = {**params, "pulloff_method": method, "min_snr": min_snr,
+                  "event_fraction": res.attrs["event_fraction"], "event_sigma": res.attrs["event_sigma"]}
+        if "session" in fc.attrs:
+            res.attrs["session"] = fc.attrs["session"]
+        write_group(store, CURVES, res, parameters=params, inputs=inputs)
     return res
 
 
