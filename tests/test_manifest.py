@@ -162,7 +162,10 @@ def test_session_is_frozen(tmp_path):
     s = read_manifest(write(tmp_path, GOOD))
     with pytest.raises(AttributeError):
         s.temperature = 300.0  # type: ignore[misc]
-    assert math.isfinite(s.parameters()["roughness_rms_m"])
+    params = s.parameters()  # the SI values the store records as provenance
+    assert params["roughness_rms_m"] == pytest.approx(2.98e-9)
+    assert params["probe_diameter_m"] == pytest.approx(15.52e-6)
+    assert params["temperature_K"] == pytest.approx(293.15)
 
 
 def test_angles_convert_to_radians():
