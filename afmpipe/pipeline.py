@@ -122,7 +122,7 @@ def extract_pulloff_chunked(
 
 def _law_dataset(law: RHLawResult, settings: Mapping[str, Any]) -> xr.Dataset:
     ds = law.to_dataset()
-    ds.attrs["parameters"] = json.dumps({k: v for k, v in settings.items()}, sort_keys=True, default=str)
+    ds.attrs["parameters"] = json.dumps(dict(settings), sort_keys=True, default=str)
     return ds
 
 
@@ -219,7 +219,10 @@ def _run_locked(sess: Session, store: Path, *, method, strict, scheduler, fit_op
     if law is not None:
         settings = {k: (getattr(v, "name", v)) for k, v in fit_kwargs.items()}
         groups[RH_LAW_GROUP] = _law_dataset(law, settings)
-    params = {**sess.parameters(), "pulloff_method": method}
+    # the same record as `afmpipe extract` writes: the session and the pull-off settings
+    settings = ("min_snr", "event_fraction", "event_sigma")
+    params = {**sess.parameters(), "pulloff_method": method,
+              **{k: curves.attrs[k] for k in settings if k in curves.attrs}}
     write_groups(store, groups, parameters=params, inputs=ingest.inputs, remove=remove)
 
     return RunResult(ingest=ingest, curves=curves, law=law, law_error=law_error, store=store)
