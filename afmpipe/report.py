@@ -544,14 +544,7 @@ text-align:left;vertical-align:top}th{background:#f2f2f2}img{max-width:100%;bord
 """
 
 
-def _write_report_into(
-    source: str | os.PathLike[str] | Mapping[str, Any] | xr.DataTree,
-    out_dir: str | os.PathLike[str],
-    *,
-    title: str | None = None,
-    n_examples: int = 4,
-    max_rows: int = 200,
-) -> Path:
+def _write_report_into(source, out_dir: Path, *, title: str | None, n_examples: int, max_rows: int) -> Path:
     """Write the report's files into ``out_dir`` (see :func:`write_report`)."""
     from . import __version__
 
