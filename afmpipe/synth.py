@@ -58,6 +58,7 @@ import numpy as np
 from .core import materials
 from .core.capillary import DEFAULT_GEOMETRY
 from .core.constants import ZERO_CELSIUS
+from .core.units import as_si
 from .curves import SEGMENTS
 from .humidity import kelvin_critical_rh, physical_law, saturation_force
 
@@ -534,9 +535,21 @@ def retract_dataset(sc: SynthCurves, *, no_retract: np.ndarray | None = None) ->
 
 
 # ----------------------------------------------------------------------------------------- session
+#: The SI unit of each quantity field of :class:`SessionSpec` (:func:`afmpipe.core.units.as_si`).
+SESSION_UNITS = {
+    "f0": "N", "slope": "N/percent", "f_sat": "N", "roughness": "m", "diameter": "m", "temperature": "K",
+    "spring_constant": "N/m", "sensitivity": "m/V", "contact_stiffness": "N/m", "trigger_force": "N",
+    "ramp_height": "m", "ramp_time": "s", "afm_clock_offset": "s", "rh_clock_offset": "s",
+    "plateau_duration": "s", "tau_rh": "s", "log_interval": "s",
+}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class SessionSpec:
     """Every parameter of a synthetic session (SI units; RH in percent).
+
+    Every quantity (:data:`SESSION_UNITS`) accepts a number in SI, a string with units or a pint
+    Quantity (:func:`afmpipe.core.units.as_si`: ``roughness="2.98 nm"``); it is stored in SI.
 
     The defaults regenerate ``raw_data/demo_session``; change fields with
     ``generate_session(out, spec, name=value, ...)`` or :func:`dataclasses.replace`.
@@ -606,6 +619,8 @@ class SessionSpec:
     name: str = "synthetic-sio2-glass"
 
     def __post_init__(self):
+        for name, unit in SESSION_UNITS.items():  # "2.98 nm", a pint Quantity or SI (as_si)
+            object.__setattr__(self, name, as_si(getattr(self, name), unit, name))
         defects = {**DEFAULT_DEFECTS, **dict(self.defects or {})}
         unknown = set(defects) - set(SESSION_DEFECTS)
         if unknown:
@@ -983,7 +998,8 @@ def generate_session(out_dir: str | Path, spec: SessionSpec | None = None, **ove
     spec
         The session's parameters; None for :class:`SessionSpec`'s defaults (the demo session).
     **overrides
-        Fields of :class:`SessionSpec` to change (``seed=3, n_curves=90``...).
+        Fields of :class:`SessionSpec` to change (``seed=3, n_curves=90``...); a quantity accepts a
+        number in SI, a string with units or a pint Quantity (``roughness="2.98 nm"``).
 
     Returns
     -------

@@ -43,6 +43,7 @@ from afmpipe.core.capillary import DEFAULT_GEOMETRY, GEOMETRIES, geometry_factor
 from afmpipe.core.constants import STANDARD_GRAVITY
 from afmpipe.core.errors import AfmpipeError
 from afmpipe.core.materials import Liquid, Solid, liquid, solid
+from afmpipe.core.units import as_si
 
 from . import budget
 from . import forces as fl
@@ -81,6 +82,13 @@ OPTIONS: dict[str, tuple[str, ...]] = {
     "V_b_model": BRIDGE_VOLUME_MODELS,
 }  # fmt: skip
 
+#: The SI unit of each quantity field of :class:`Scene` (:func:`afmpipe.core.units.as_si`).
+SCENE_UNITS = {
+    "d": "m", "delta": "m", "v0": "m/s", "e_dry": "", "h_r": "m", "beta1": "rad", "theta1": "rad",
+    "beta3": "rad", "theta3": "rad", "V_b": "m^3", "d_rup": "m", "rho_s": "kg/m^3", "g": "m/s^2",
+    "ca_max": "",
+}  # fmt: skip
+
 _PAPER_D = 5.5e-3  # [paper] section 4, after [Gollwitzer 2012]
 _PAPER_H_R = 5e-6
 _PAPER_E_DRY = 0.985
@@ -89,6 +97,9 @@ _PAPER_E_DRY = 0.985
 @dataclass(frozen=True)
 class Scene:
     """One impact scene, SI units, angles in radians.
+
+    Every quantity accepts a number in SI, a string with units or a pint Quantity
+    (:func:`afmpipe.core.units.as_si`: ``Scene(d="5.5 mm", beta1="120 deg")``); it is stored in SI.
 
     Parameters
     ----------
@@ -155,6 +166,8 @@ class Scene:
     V_b_model: str = "paper"
 
     def __post_init__(self) -> None:
+        for name, unit in SCENE_UNITS.items():  # "5.5 mm", a pint Quantity or SI (as_si)
+            object.__setattr__(self, name, as_si(getattr(self, name), unit, name, error=AfmpipeError))
         for name, choices in OPTIONS.items():
             if getattr(self, name) not in choices:
                 raise AfmpipeError(f"unknown {name} {getattr(self, name)!r}", key=name,
@@ -180,7 +193,14 @@ class Scene:
         mu: float | None = None,
         **kwargs: Any,
     ) -> Scene:
-        """A scene from material names, with optional overrides of the liquid's values."""
+        """A scene from material names, with optional overrides of the liquid's values.
+
+        ``rho_f``, ``gamma``, ``mu`` and every quantity of ``kwargs`` (the fields of :class:`Scene`)
+        accept a number in SI, a string with units or a pint Quantity (``d="5.5 mm"``).
+        """
+        rho_f = as_si(rho_f, "kg/m^3", "rho_f", error=AfmpipeError)
+        gamma = as_si(gamma, "N/m", "gamma", error=AfmpipeError)
+        mu = as_si(mu, "Pa*s", "mu", error=AfmpipeError)
         liq = globals()["liquid"](liquid) if isinstance(liquid, str) else liquid
         given = {"rho_f": rho_f, "gamma": gamma, "mu": mu}
         over = {LIQUID_OVERRIDES[k]: v for k, v in given.items() if v is not None}

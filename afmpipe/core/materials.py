@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 
 from .errors import ManifestError
+from .units import as_si
 
 __all__ = [
     "Liquid",
@@ -33,6 +34,11 @@ __all__ = [
     "water_density",
     "water_viscosity",
 ]
+
+
+#: The SI unit of each quantity of :class:`Liquid` (:func:`afmpipe.core.units.as_si`).
+LIQUID_UNITS = {"density": "kg/m^3", "surface_tension": "N/m", "viscosity": "Pa*s",
+                "molar_volume": "m^3/mol", "temperature": "K"}
 
 
 @dataclass(frozen=True)
@@ -66,7 +72,9 @@ class Liquid:
     sources: Mapping[str, str] = field(default_factory=dict, compare=False)
 
     def with_values(self, source: str = "manifest", **values: float) -> Liquid:
-        """A copy with some values replaced, each recorded as coming from ``source``."""
+        """A copy with some values replaced, each recorded as coming from ``source``; each value accepts
+        a number in SI, a string with units or a pint Quantity (``surface_tension="72 mN/m"``)."""
+        values = {k: as_si(v, LIQUID_UNITS.get(k, ""), k) for k, v in values.items()}
         sources = dict(self.sources)
         sources.update({k: source for k in values})
         return replace(self, sources=MappingProxyType(sources), **values)
@@ -277,6 +285,8 @@ _WATER_RANGE = (273.15, 373.15)
 def water_surface_tension(temperature: float) -> float:
     """Surface tension of water against its vapour [N/m], IAPWS R1-76(2014).
 
+    ``temperature`` accepts a number in SI, a string with units or a pint Quantity.
+
     ``gamma = B tau^1.256 (1 - 0.625 tau)``, ``tau = 1 - T/647.096 K``, ``B = 235.8 mN/m``.
 
     Examples
@@ -288,12 +298,15 @@ def water_surface_tension(temperature: float) -> float:
     ----------
     [IAPWS 2014] (docs/references.md).
     """
+    temperature = as_si(temperature, "K", "temperature")
     tau = 1.0 - float(temperature) / _T_CRIT
     return _SIGMA_B * tau**_SIGMA_MU * (1.0 + _SIGMA_b * tau)
 
 
 def water_density(temperature: float) -> float:
     """Density of liquid water at saturation [kg/m^3], IAPWS SR1-86(1992).
+
+    ``temperature`` accepts a number in SI, a string with units or a pint Quantity.
 
     ``rho'/rho_c = 1 + sum_i b_i tau^(e_i)`` (Wagner & Pruss's auxiliary equation, consistent with
     IAPWS-95 to 0.01 %); at 0.1 MPa instead of the saturation pressure the density is larger by
@@ -308,12 +321,15 @@ def water_density(temperature: float) -> float:
     ----------
     [IAPWS SR1-86], [IAPWS-95] (docs/references.md).
     """
+    temperature = as_si(temperature, "K", "temperature")
     tau = 1.0 - float(temperature) / _T_CRIT
     return _RHO_CRIT * (1.0 + sum(b * tau**e for e, b in _RHO_SAT))
 
 
 def water_viscosity(temperature: float, density: float | None = None) -> float:
     """Dynamic viscosity of water [Pa s], IAPWS R12-08 without the critical enhancement.
+
+    ``temperature`` and ``density`` accept a number in SI, a string with units or a pint Quantity.
 
     ``mu = mu_0(T) mu_1(T, rho)`` with ``mu_0 = 100 sqrt(T') / sum_i H_i / T'^i`` [uPa s] and
     ``mu_1 = exp(rho' sum_ij H_ij (1/T' - 1)^i (rho' - 1)^j)``, ``T' = T/647.096 K``,
@@ -335,6 +351,8 @@ def water_viscosity(temperature: float, density: float | None = None) -> float:
     ----------
     [IAPWS 2008] (docs/references.md).
     """
+    temperature = as_si(temperature, "K", "temperature")
+    density = as_si(density, "kg/m^3", "density")
     t = float(temperature) / _T_CRIT
     rho = (water_density(temperature) if density is None else float(density)) / _RHO_CRIT
     mu0 = 100.0 * math.sqrt(t) / sum(h / t**i for i, h in enumerate(_MU0_H))
@@ -345,6 +363,8 @@ def water_viscosity(temperature: float, density: float | None = None) -> float:
 
 def water_at(temperature: float | None, properties: str = "iapws") -> Liquid:
     """Water at ``temperature``: its gamma, rho, V_m and mu, with the source of each recorded.
+
+    ``temperature`` accepts a number in SI, a string with units or a pint Quantity (``"25 degC"``).
 
     Parameters
     ----------
@@ -378,6 +398,7 @@ def water_at(temperature: float | None, properties: str = "iapws") -> Liquid:
     """
     if properties not in WATER_PROPERTIES:
         raise ValueError(f"unknown water properties {properties!r}; use one of {', '.join(WATER_PROPERTIES)}")
+    temperature = as_si(temperature, "K", "temperature")
     table = LIQUIDS["water"]
     if properties == "paper" or temperature is None:
         return table

@@ -25,6 +25,7 @@ import xarray as xr
 from ..core import materials
 from ..core.capillary import DEFAULT_GEOMETRY, geometry_factor
 from ..core.errors import DataError, MetadataError
+from ..core.units import as_si
 from ..quality import DEFAULT_EXCLUDE_FLAGS, Exclusion, QualityPolicy, verdict
 from .bootstrap import bootstrap_law, rh_c_interval
 from .diagnostics import correlation_matrix, liquid_at, plateau_table
@@ -83,6 +84,10 @@ def fit_rh_law(
     rh_step: float = 0.1,
 ) -> RHLawResult:
     """Fit the two-regime humidity law to per-curve pull-off forces.
+
+    Every quantity (``temperature``, ``roughness``, ``diameter``, ``contact_angle``, a force
+    ``f_sat``, ``rh_step``) accepts a number in SI, a string with units or a pint Quantity
+    (:func:`afmpipe.core.units.as_si`: ``roughness="2.98 nm"``).
 
     Parameters
     ----------
@@ -167,6 +172,8 @@ def fit_rh_law(
     ----------
     [paper] Eq. 5 and Fig. 3; [Butt & Kappl 2009] (see ``docs/references.md``).
     """
+    temperature, roughness, diameter, contact_angle, rh_step, f_sat = _si_arguments(
+        temperature, roughness, diameter, contact_angle, rh_step, f_sat)
     curves = _curve_arrays(data, rh, f_crit, f_crit_err, plateau, quality)
     _check_choices(model, loss, geometry)
     cond = _conditions(data, liquid, liquid_properties, temperature, roughness, diameter, geometry,
@@ -189,6 +196,14 @@ def fit_rh_law(
 
 
 # ------------------------------------------------------------------------------------- the inputs
+def _si_arguments(temperature, roughness, diameter, contact_angle, rh_step, f_sat):
+    """The quantity arguments of :func:`fit_rh_law` in SI (:func:`afmpipe.core.units.as_si`)."""
+    if not (isinstance(f_sat, str) and f_sat in ("fit", "fixed")):
+        f_sat = as_si(f_sat, "N", "f_sat")
+    return (as_si(temperature, "K", "temperature"), as_si(roughness, "m", "roughness"),
+            as_si(diameter, "m", "diameter"), as_si(contact_angle, "rad", "contact_angle"),
+            as_si(rh_step, "percent", "rh_step"), f_sat)
+
 
 
 @dataclass(frozen=True)

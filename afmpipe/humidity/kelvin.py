@@ -24,6 +24,7 @@ import numpy as np
 
 from ..core.capillary import DEFAULT_GEOMETRY, geometry_factor
 from ..core.constants import GAS_CONSTANT
+from ..core.units import as_si
 
 __all__ = [
     "TINY",
@@ -37,10 +38,19 @@ __all__ = [
 TINY = 1e-300
 
 
+def _liquid_args(rh, surface_tension, molar_volume, temperature):
+    """RH [percent], gamma [N/m], V_m [m^3/mol] and T [K] in SI (:func:`~afmpipe.core.units.as_si`)."""
+    return (as_si(rh, "percent", "rh"), as_si(surface_tension, "N/m", "surface_tension"),
+            as_si(molar_volume, "m^3/mol", "molar_volume"), as_si(temperature, "K", "temperature"))
+
+
 def kelvin_radius(rh, surface_tension: float, molar_volume: float, temperature: float):
     """Kelvin radius of a spherical meniscus.
 
     ``r_K = 2 gamma V_m / (R T ln(RH))`` with RH as a fraction ([paper] Eq. 5, factor 2).
+
+    Every quantity accepts a number in SI, a string with units or a pint Quantity
+    (:func:`afmpipe.core.units.as_si`; RH: percent).
 
     Parameters
     ----------
@@ -68,6 +78,8 @@ def kelvin_radius(rh, surface_tension: float, molar_volume: float, temperature: 
     >>> round(kelvin_radius(rh_c, w.surface_tension, w.molar_volume, w.temperature) * 1e9, 6)
     -2.98
     """
+    rh, surface_tension, molar_volume, temperature = _liquid_args(
+        rh, surface_tension, molar_volume, temperature)
     x = np.clip(np.asarray(rh, dtype=float) / 100.0, TINY, None)
     with np.errstate(divide="ignore"):
         ln = np.log(x)
@@ -88,6 +100,9 @@ def kelvin_critical_rh(
     """RH [percent] at which the Kelvin radius equals minus the roughness.
 
     ``RH_c = 100 exp(-2 gamma V_m / (R T R_q))`` ([paper] Eq. 5 with ``r_K = -R_q``, section 4).
+
+    Every quantity accepts a number in SI, a string with units or a pint Quantity
+    (:func:`afmpipe.core.units.as_si`; RH: percent).
 
     Parameters
     ----------
@@ -119,6 +134,9 @@ def kelvin_critical_rh(
     >>> round(kelvin_critical_rh(2 * 2.98e-9, w.surface_tension, w.molar_volume, w.temperature), 1)
     83.4
     """
+    roughness = as_si(roughness, "m", "roughness")
+    _, surface_tension, molar_volume, temperature = _liquid_args(
+        None, surface_tension, molar_volume, temperature)
     return 100.0 * float(
         np.exp(-2.0 * surface_tension * molar_volume / (GAS_CONSTANT * temperature * roughness))
     )
@@ -128,6 +146,9 @@ def roughness_for_critical_rh(rh_c, surface_tension: float, molar_volume: float,
     """Inverse of :func:`kelvin_critical_rh`: the roughness [m] whose Kelvin critical RH is ``rh_c``.
 
     ``R_q = -2 gamma V_m / (R T ln(RH_c / 100))`` ([paper] Eq. 5 with ``r_K = -R_q``).
+
+    Every quantity accepts a number in SI, a string with units or a pint Quantity
+    (:func:`afmpipe.core.units.as_si`; RH: percent).
 
     Parameters
     ----------
@@ -154,6 +175,8 @@ def roughness_for_critical_rh(rh_c, surface_tension: float, molar_volume: float,
     >>> round(float(roughness_for_critical_rh(rh_c, gamma, vm, t)) * 1e9, 6)
     2.98
     """
+    rh_c, surface_tension, molar_volume, temperature = _liquid_args(
+        rh_c, surface_tension, molar_volume, temperature)
     return (
         -2.0
         * surface_tension
@@ -173,6 +196,9 @@ def saturation_force(
     ``k`` is the geometry's factor of :data:`afmpipe.core.capillary.GEOMETRIES`: 1 for
     ``"equal-sphere"`` (the paper's ``pi gamma d``, section 4, after [Willett 2000]), 2 for
     ``"sphere-plate"`` (``4 pi gamma R cos(theta)``, [Butt & Kappl 2009]).
+
+    Every quantity accepts a number in SI, a string with units or a pint Quantity
+    (:func:`afmpipe.core.units.as_si`; RH: percent).
 
     Parameters
     ----------
@@ -208,4 +234,7 @@ def saturation_force(
     >>> round(saturation_force(15.52e-6, 73e-3, "sphere-plate") * 1e6, 2)
     7.12
     """
+    diameter = as_si(diameter, "m", "diameter")
+    surface_tension = as_si(surface_tension, "N/m", "surface_tension")
+    contact_angle = as_si(contact_angle, "rad", "contact_angle")
     return float(geometry_factor(geometry) * np.pi * surface_tension * diameter * np.cos(contact_angle))
