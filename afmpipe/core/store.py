@@ -53,6 +53,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
+from .cf import conform_store
 from .errors import StoreError, StoreLockedError
 
 if TYPE_CHECKING:
@@ -586,6 +587,7 @@ def write_groups(
             ds.attrs.update({k: v for k, v in prov.items() if k not in ds.attrs or k == "written_utc"})
             nodes[g] = ds
         root = _root_dataset(old, _schema_written(old_version, old, new))
+        root, nodes = conform_store(root, nodes, new)  # CF-1.10: attributes, curve labels, history
         tree = xr.DataTree.from_dict({"/": root, **dict(sorted(nodes.items()))})
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
