@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-all lint reliability bench venv browser clean
+.PHONY: demo test test-all lint reliability bench venv browser docs clean
 
 venv: $(STAMP)
 
@@ -54,5 +54,17 @@ bench: $(STAMP)
 	$(BIN)/afmpipe bench pulloff
 	$(BIN)/afmpipe bench ingest
 
+# The documentation site (docs/_build/html), warnings as errors. The docs extra is installed into .venv
+# once (its own stamp, refreshed when pyproject.toml changes); the generated pages (manifest, store
+# schema, CLI, the tutorial's run) are written by docs/_ext/afmdocs.py when the build starts.
+DOCS_STAMP := $(VENV)/.installed-docs
+$(DOCS_STAMP): $(STAMP) pyproject.toml
+	$(BIN)/python -m pip install --quiet -e ".[test,docs]"
+	@touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(BIN)/sphinx-build -W --keep-going -b html docs docs/_build/html
+	@echo "documentation: docs/_build/html/index.html"
+
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build *.egg-info docs/_build docs/generated docs/api
