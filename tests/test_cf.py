@@ -160,9 +160,12 @@ def test_curve_coordinate_selects_a_file_and_index(tree):
     assert len(set(ds.curve.values)) == ds.sizes["curve"]  # labels are unique
 
 
-def test_force_curves_carry_the_same_labels(tree):
+def test_labels_follow_the_raw_curves(tree):
+    """The raw curves keep a plain dimension (ingest recombines them), in the same order as the labels."""
     c, fc = (tree[GROUPS[g]].to_dataset() for g in ("curves", "force_curves"))
-    np.testing.assert_array_equal(c.curve.values, fc.curve.values)
+    assert "curve" not in fc.coords
+    labels = [f"{f}:{int(i)}" for f, i in zip(fc.file.values, fc.index_in_file.values, strict=True)]
+    np.testing.assert_array_equal(c.curve.values, labels)
 
 
 def test_no_duplicated_time(tree):

@@ -261,3 +261,33 @@ def test_scene_refuses_a_wrong_dimension_with_the_name():
         Scene.make("M5", v0="1 m")
     with pytest.raises(AfmpipeError, match="^gamma: "):
         Scene.make("M5", gamma="19 mPa*s")
+
+
+def test_physical_law_every_form():
+    from afmpipe.humidity import physical_law
+
+    w = WATER
+    rh = np.array([10.0, 60.0, 75.0, 90.0])
+    ref = physical_law(rh, 2e-7, 1e-9, 3.5e-6, 2.98e-9, w.surface_tension, w.molar_volume, 293.15)
+    got = physical_law(rh, "200 nN", "1 nN/percent", OTHER.Quantity(3.5, "uN"), "2.98 nm", GAMMA[1], VM[2],
+                       "20 degC")
+    np.testing.assert_allclose(got, ref, rtol=1e-12)
+    assert ref[-1] > ref[0]  # above the critical RH the capillary term is on: not vacuous
+
+
+# ------------------------------------------------------------------------------------ the docstrings
+def _public_functions():
+    from afmpipe.humidity import physical_law
+    from afmpipe.synth import SessionSpec, generate_session
+    from impact import Scene
+
+    return [kelvin_radius, kelvin_critical_rh, roughness_for_critical_rh, saturation_force, fit_rh_law,
+            physical_law, materials.water_at, materials.water_surface_tension, materials.water_density,
+            materials.water_viscosity, materials.Liquid.with_values, SessionSpec, generate_session, Scene,
+            Scene.make]
+
+
+@pytest.mark.parametrize("func", _public_functions(), ids=lambda f: f.__qualname__)
+def test_each_docstring_says_what_it_accepts(func):
+    text = " ".join((func.__doc__ or "").split())
+    assert "a number in SI, a string with units or a pint Quantity" in text

@@ -13,9 +13,10 @@ on the groups it writes. It makes each group CF-1.10 clean ([CF 1.10] in ``docs/
   producer's own, more specific ``long_name`` is kept, units and standard names come from the table;
   a time variable gets its units from its encoding (``nanoseconds since 1970-01-01``), as CF wants;
 * flags carry ``flag_values`` + ``flag_meanings`` (booleans: ``0 1``) or ``flag_masks`` (bit fields);
-* a ``curve`` coordinate labelled ``file:index_in_file`` (with ``file`` and ``index_in_file`` as
-  coordinates in ``curves``: :data:`LABELLED_GROUPS`), so ``ds.sel(curve="curves/0001.txt:0")``,
-  ``ds.where(ds.file == name, drop=True)`` and ``ds.set_xindex("file").sel(file=name)`` work;
+* in ``/quasi_static/curves`` (:data:`LABELLED_GROUPS`) a ``curve`` coordinate labelled
+  ``file:index_in_file``, with ``file`` and ``index_in_file`` as coordinates, so
+  ``ds.sel(curve="curves/0001.txt:0")``, ``ds.where(ds.file == name, drop=True)`` and
+  ``ds.set_xindex("file").sel(file=name)`` work;
 * no duplicated variable: ``acquired`` (the readers' name) is dropped from a group that holds the same
   values as ``time`` (the store's name, :data:`DUPLICATES`); readers take ``time`` first;
 * the root says ``Conventions = "CF-1.10"`` and appends one line per write to ``history`` (UTC ISO
@@ -260,25 +261,25 @@ def _drop_duplicates(ds: xr.Dataset) -> xr.Dataset:
     return ds
 
 
-#: The groups whose ``file`` and ``index_in_file`` are coordinates (the per-curve results users select
-#: from); the raw ``force_curves`` get the ``curve`` label only, because the pull-off step builds its
-#: results from their per-curve variables as data variables.
+#: The groups whose ``curve`` is labelled ``file:index_in_file``, with ``file`` and ``index_in_file``
+#: as coordinates: the per-curve results users select from. The raw ``force_curves`` keep a plain
+#: ``curve`` dimension (the same order): the ingest step reads them back and combines them with newly
+#: read files as a ragged array, and the pull-off step takes their per-curve variables as data.
 LABELLED_GROUPS = ("curves",)
 
 
 def _curve_coordinate(ds: xr.Dataset, kind: str | None) -> xr.Dataset:
-    """``curve`` labelled ``file:index_in_file``, with ``file`` and ``index_in_file`` as coordinates
+    """``curve`` labelled ``file:index_in_file``, with ``file`` and ``index_in_file`` as coordinates,
     in the :data:`LABELLED_GROUPS`."""
     import numpy as np
 
-    if not {"file", "index_in_file"} <= set(ds.variables):
+    if kind not in LABELLED_GROUPS or not {"file", "index_in_file"} <= set(ds.variables):
         return ds
     if ds["file"].dims != ("curve",) or ds["index_in_file"].dims != ("curve",):
         return ds
     labels = np.array([f"{f}:{int(i)}" for f, i in zip(ds["file"].values, ds["index_in_file"].values,
                                                          strict=True)], dtype=object)
-    if kind in LABELLED_GROUPS:
-        ds = ds.set_coords(["file", "index_in_file"])
+    ds = ds.set_coords(["file", "index_in_file"])
     return ds.assign_coords(curve=("curve", labels.astype(str)))
 
 

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..core.units import as_si
 from .kelvin import TINY, kelvin_radius
 
 if TYPE_CHECKING:  # lmfit is imported when a fit runs (it costs seconds at start-up)
@@ -53,6 +54,9 @@ def physical_law(rh, f0, slope, f_sat, roughness, surface_tension, molar_volume,
     toward ``f_sat`` (sphere-plane with a gap of the roughness). The law is continuous at
     ``RH_c = kelvin_critical_rh(R_q)``.
 
+    Every quantity accepts a number in SI, a string with units or a pint Quantity
+    (:func:`afmpipe.core.units.as_si`).
+
     Parameters
     ----------
     rh
@@ -78,7 +82,9 @@ def physical_law(rh, f0, slope, f_sat, roughness, surface_tension, molar_volume,
     [paper] Eq. 5 (the Kelvin radius); [Butt & Kappl 2009] (the capillary term); see
     ``docs/references.md``.
     """
-    rh = np.asarray(rh, dtype=float)
+    rh = np.asarray(as_si(rh, "percent", "rh"), dtype=float)
+    f0, slope, f_sat = as_si(f0, "N", "f0"), as_si(slope, "N/percent", "slope"), as_si(f_sat, "N", "f_sat")
+    roughness = as_si(roughness, "m", "roughness")
     r_k = np.abs(kelvin_radius(rh, surface_tension, molar_volume, temperature))
     with np.errstate(divide="ignore", invalid="ignore"):
         cap = np.where(r_k > roughness, 1.0 - roughness / np.maximum(r_k, TINY), 0.0)
