@@ -222,15 +222,21 @@ def _populated(parser: argparse.ArgumentParser, name: str, top: argparse.Argumen
     return parser
 
 
+def _metavar(action: argparse.Action) -> str:
+    """`` VALUE`` after an option that takes one ('' for a flag)."""
+    if action.nargs == 0:
+        return ""
+    meta = action.metavar or action.dest.upper()
+    return " " + (meta if isinstance(meta, str) else " ".join(meta))
+
+
 def _option_rows(parser: argparse.ArgumentParser) -> list[list[str]]:
     rows = []
     for a in parser._actions:
         if isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)):
             continue
         if a.option_strings:
-            meta = "" if a.nargs == 0 else " " + (a.metavar or a.dest.upper() if isinstance(
-                a.metavar or a.dest.upper(), str) else " ".join(a.metavar))
-            flag = ", ".join(f"``{o}{meta}``" for o in a.option_strings)
+            flag = ", ".join(f"``{o}{_metavar(a)}``" for o in a.option_strings)
         else:
             flag = f"``{a.metavar or a.dest}``"
         help_text = (a.help or "") if a.help != argparse.SUPPRESS else ""
@@ -242,6 +248,14 @@ def _option_rows(parser: argparse.ArgumentParser) -> list[list[str]]:
             help_text += " (one of " + ", ".join(f"``{c}``" for c in a.choices) + ")"
         rows.append([flag, help_text, f"``{default}``" if default != "" else ""])
     return rows
+
+
+def _usage(parser: argparse.ArgumentParser) -> str:
+    """The usage without argparse's ``usage:`` prefix, its continuation lines dedented to match."""
+    prefix = "usage: "
+    lines = parser.format_usage().rstrip("\n").split("\n")
+    rest = [ln.removeprefix(" " * len(prefix)) for ln in lines[1:]]
+    return "\n".join([lines[0].removeprefix(prefix), *rest])
 
 
 def cli_rst() -> str:
@@ -261,7 +275,7 @@ def cli_rst() -> str:
         for name, sub in _subparsers(top).items():
             sub = _populated(sub, name, top)
             parts += [_title(f"``{prog} {name}``", "~"), _esc(sub.description or "") + "\n",
-                      _literal(sub.format_usage().removeprefix("usage: ")),
+                      _literal(_usage(sub)),
                       _table(["option", "what it does", "default"], _option_rows(sub), "30 55 15")]
     return "\n".join(parts)
 
