@@ -25,8 +25,8 @@ Guarantees
   encoding) exactly as it was: other groups are carried over undecoded.
 * Writes are atomic: the new file is written to a temporary file in the same folder, fsynced,
   then renamed over the old one; a killed writer leaves the previous store as it was.
-* One writer at a time: an exclusive lock on ``<store>.lock``; a second writer gets
-  :class:`~afmpipe.core.errors.StoreLockedError` naming the process that holds it.
+* One writer at a time: an exclusive lock on ``<store>.lock`` (:mod:`~afmpipe.core.lock`); a second
+  writer gets :class:`~afmpipe.core.errors.StoreLockedError` naming the process that holds it.
 * Provenance: every written group carries the software version, the git commit when available,
   the parameters and the inputs' sha256 (as JSON strings), and the UTC time of writing;
   :func:`read_provenance` gives them back parsed.
@@ -38,14 +38,12 @@ that the command lines can take :data:`DEFAULT_STORE` and :data:`GROUPS` from he
 from __future__ import annotations
 
 import contextlib
-import errno
-import fcntl
 import hashlib
 import json
 import os
 import subprocess
 import tempfile
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import lru_cache
@@ -54,6 +52,7 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 from .errors import StoreError, StoreLockedError
+from .lock import store_lock
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -274,59 +273,7 @@ def _prepare(ds: xr.Dataset) -> xr.Dataset:
     return ds
 
 
-#: Locks this process holds: (pid, lock file) -> depth.
-_HELD: dict[tuple[int, str], int] = {}
-
-
-@contextlib.contextmanager
-def store_lock(path: str | os.PathLike[str]) -> Iterator[None]:
-    """Hold the store's exclusive writer lock (``<path>.lock``), or raise at once.
-
-    Re-entrant within one process: a pipeline holds it for its whole run (so a second run is
-    refused before it does any work) and the writes inside take it again at no cost.
-
-    Raises
-    ------
-    StoreLockedError
-        If another process holds it; the message names that process.
-    """
-    path = Path(path)
-    lock_path = path.with_name(path.name + ".lock")
-    key = (os.getpid(), str(lock_path.resolve()))  # the pid: a forked child does not own it
-    if _HELD.get(key):
-        _HELD[key] += 1
-        try:
-            yield
-        finally:
-            _HELD[key] -= 1
-        return
-    try:
-        lock_path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
-    except OSError as exc:
-        raise StoreError(f"cannot create the store's lock file {lock_path.name} ({exc.strerror})", path=path,
-                         hint="choose a --store path in a folder you can write") from None
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise
-            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
-            raise StoreLockedError(
-                f"the store is being written by {holder}",
-                path=path,
-                hint="wait for that run to finish (or stop it), then run again",
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()} since {datetime.now(UTC):%Y-%m-%d %H:%M:%SZ}".encode(), 0)
-        _HELD[key] = 1
-        try:
-            yield
-        finally:
-            del _HELD[key]
-    finally:
-        os.close(fd)  # closing releases the flock; a killed process releases it too
+# store_lock: the one-writer lock, portable through filelock, lives in core/lock.py (re-exported here).
 
 @dataclass(frozen=True)
 class StoreStatus:
