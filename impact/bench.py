@@ -480,7 +480,7 @@ def run_bench(
         f"(the table's {n_scenes} random impacts of the sweep vs a reference at rtol 1e-12)"
     )  # fmt: skip
     result = {**head, "table": rows, "reference": ref_info, "machine": {"cpus": os.cpu_count(),
-              "load_average": list(os.getloadavg())}}  # fmt: skip
+              "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}}  # fmt: skip
     (out / "impact_bench.txt").write_text("\n".join(lines) + "\n")
     (out / "impact_bench.json").write_text(json.dumps(result, indent=2) + "\n")
     _plot(rows, out / "impact_bench.png")
