@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-all lint reliability bench venv browser clean
+.PHONY: demo test test-all lint reliability bench venv browser clean dist wheel-test
 
 venv: $(STAMP)
 
@@ -54,5 +54,16 @@ bench: $(STAMP)
 	$(BIN)/afmpipe bench pulloff
 	$(BIN)/afmpipe bench ingest
 
+# The wheel and the sdist a lab installs (pip install dist/afmpipe-*.whl), and the wheel's contents.
+dist: $(STAMP)
+	rm -rf dist
+	$(BIN)/python -m build --outdir dist
+	$(BIN)/python -m zipfile -l dist/*.whl
+
+# The wheel installed into fresh venvs outside the checkout, used there (the slow variant installs every
+# dependency from the registry); prints the wheel's contents and what the installed commands said.
+wheel-test: $(STAMP)
+	$(BIN)/python -m pytest -q -s -m "slow or not slow" tests/test_packaging.py
+
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build dist *.egg-info

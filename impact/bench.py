@@ -481,7 +481,7 @@ def run_bench(
     )  # fmt: skip
     result = {**head, "table": rows, "reference": ref_info, "machine": {"cpus": os.cpu_count(),
               "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}}  # fmt: skip
-    (out / "impact_bench.txt").write_text("\n".join(lines) + "\n")
-    (out / "impact_bench.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "impact_bench.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    (out / "impact_bench.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     _plot(rows, out / "impact_bench.png")
     return result

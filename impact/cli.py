@@ -387,7 +387,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(res, indent=2))
     else:
-        print((Path(args.out) / "impact_bench.txt").read_text(), end="")
+        print((Path(args.out) / "impact_bench.txt").read_text(encoding="utf-8"), end="")
         print(f"wrote {Path(args.out) / 'impact_bench.txt'}, .json, .png")
     return 0
 

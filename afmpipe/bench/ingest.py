@@ -190,5 +190,5 @@ def main(real_data: str | Path = DEFAULT_REAL_DATA, repeat: int = 7, out_dir: st
     print(text)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "bench_ingest.txt").write_text(text + "\n")
+    (out / "bench_ingest.txt").write_text(text + "\n", encoding="utf-8")
     return rows

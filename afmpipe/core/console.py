@@ -50,6 +50,7 @@ def run_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None, prog: s
         any other exception: a bug, reported as one line naming where it happened),
         :data:`EXIT_INTERRUPTED`, :data:`EXIT_BROKEN_PIPE`.
     """
+    _tolerant_stdout()
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
         parser.print_help()
@@ -103,6 +104,21 @@ def _error_line(prog: str, text: str, debug: bool) -> None:
         print(f"{prog}: error: {text}", file=sys.stderr)
     except (BrokenPipeError, OSError):
         pass
+
+
+def _tolerant_stdout() -> None:
+    """Print a character stdout's encoding lacks as an escape (``\\u0142``) instead of failing.
+
+    A Windows console or a redirected stdout uses a code page (cp1252...): a file name in Polish or
+    Japanese would otherwise make a finished run exit 2 while printing its summary. stderr already
+    escapes (Python's default for it).
+    """
+    reconfigure = getattr(sys.stdout, "reconfigure", None)  # absent on a test's StringIO
+    if reconfigure is not None:
+        try:
+            reconfigure(errors="backslashreplace")
+        except (OSError, ValueError):
+            pass
 
 
 def _silence_stdout() -> None:
