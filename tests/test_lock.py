@@ -27,7 +27,9 @@ REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("afmpipe", "impact")
 
 HOLD = """
-import sys, time
+import os, sys, time
+if len(sys.argv) > 2:
+    os.umask(int(sys.argv[2], 8))
 from afmpipe.core.lock import store_lock
 with store_lock(sys.argv[1]):
     print("held", flush=True)
@@ -35,9 +37,10 @@ with store_lock(sys.argv[1]):
 """
 
 
-def _holder(store: Path) -> subprocess.Popen:
-    """A child process that holds the store's lock until it is killed."""
-    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(store)], stdout=subprocess.PIPE, text=True)
+def _holder(store: Path, umask: str | None = None) -> subprocess.Popen:
+    """A child process that holds the store's lock until it is killed (with this umask, if given)."""
+    args = [sys.executable, "-c", HOLD, str(store)] + ([umask] if umask else [])
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "held"
     return proc
 
@@ -71,13 +74,15 @@ def test_second_writer_refused_at_once_naming_pid_and_since(tmp_path):
         _kill(proc)
 
 
-def test_killed_holder_never_blocks_and_its_files_are_cleared(tmp_path):
+@pytest.mark.parametrize("umask", [None, "002", "000"])  # a lab's shared folder: group/world-writable
+def test_killed_holder_never_blocks_and_its_files_are_cleared(tmp_path, umask):
     store = tmp_path / "s.nc"
-    proc = _holder(store)
+    proc = _holder(store, umask)
     _kill(proc)
+    (tmp_path / "s.nc.lock.holder.1234.tmp").write_text("pid 1234", encoding="utf-8")  # killed mid-write
     # the dead holder left its lock and holder files: they are stale, not held
-    assert _lock_files(store) == ["s.nc.lock", "s.nc.lock.holder"]
-    assert f"pid {proc.pid}" in holder_path(store).read_text()
+    assert _lock_files(store) == ["s.nc.lock", "s.nc.lock.holder", "s.nc.lock.holder.1234.tmp"]
+    assert f"pid {proc.pid}" in holder_path(store).read_text(encoding="utf-8")
     with store_lock(store):
         assert read_holder(store).startswith(f"pid {os.getpid()} since ")
     assert _lock_files(store) == []

@@ -22,6 +22,7 @@ Importing this module imports nothing platform-specific: :mod:`filelock` is impo
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -106,13 +107,16 @@ def _write_holder(store: Path) -> None:
 
 
 def _remove_files(store: Path) -> None:
-    """Remove the holder file, then the lock file, while the lock is still held.
+    """Remove the holder file (and any holder's half-written temporary), then the lock file, while
+    the lock is still held.
 
     On POSIX the lock file can go while it is locked (a writer that opened it just before then finds
     its inode unlinked and does not take it); on Windows an open file cannot be removed, and
     :mod:`filelock` removes it right after the release instead.
     """
-    for p in (holder_path(store), lock_path(store)):
+    holder = holder_path(store)
+    leftovers = holder.parent.glob(f"{glob.escape(holder.name)}.*.tmp")  # of holders killed mid-write
+    for p in (*leftovers, holder, lock_path(store)):
         with contextlib.suppress(OSError):
             p.unlink(missing_ok=True)
 
