@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-all lint reliability bench venv browser clean dist wheel-test
+.PHONY: demo test test-all lint reliability bench venv browser clean
 
 venv: $(STAMP)
 
@@ -45,6 +45,18 @@ test-all: $(STAMP) browser
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# The wheel and the sdist a lab installs (pip install dist/afmpipe-*.whl), and the wheel's contents.
+.PHONY: dist wheel-test
+dist: $(STAMP)
+	rm -rf dist
+	$(BIN)/python -m build --outdir dist
+	$(BIN)/python -m zipfile -l dist/*.whl
+
+# The wheel installed into fresh venvs outside the checkout and used there (the slow variant installs
+# every dependency from the registry); prints the wheel's contents and what the installed commands said.
+wheel-test: $(STAMP)
+	$(BIN)/python -m pytest -q -s -m "slow or not slow" tests/test_packaging.py
+
 # The fault scenarios of the reliability suite as a table (ARGS="--quick" for a short run).
 reliability: $(STAMP)
 	cd tests && ../$(BIN)/python -m reliability.report $(ARGS)
@@ -54,16 +66,5 @@ bench: $(STAMP)
 	$(BIN)/afmpipe bench pulloff
 	$(BIN)/afmpipe bench ingest
 
-# The wheel and the sdist a lab installs (pip install dist/afmpipe-*.whl), and the wheel's contents.
-dist: $(STAMP)
-	rm -rf dist
-	$(BIN)/python -m build --outdir dist
-	$(BIN)/python -m zipfile -l dist/*.whl
-
-# The wheel installed into fresh venvs outside the checkout, used there (the slow variant installs every
-# dependency from the registry); prints the wheel's contents and what the installed commands said.
-wheel-test: $(STAMP)
-	$(BIN)/python -m pytest -q -s -m "slow or not slow" tests/test_packaging.py
-
 clean:
-	rm -rf $(VENV) build dist *.egg-info
+	rm -rf $(VENV) build *.egg-info
