@@ -236,7 +236,7 @@ def test_no_posix_only_call_in_the_sources():
 
 
 IMPORT_ALL = """
-import importlib, importlib.abc, json, pkgutil, sys
+import importlib, importlib.abc, json, os, pkgutil, sys
 repo = sys.argv[1]
 offenders = []
 
@@ -248,7 +248,7 @@ class Watch(importlib.abc.MetaPathFinder):
             while frame and frame.f_code.co_filename.startswith("<frozen"):
                 frame = frame.f_back
             where = frame.f_code.co_filename if frame else "?"
-            if where.startswith((repo + "/afmpipe", repo + "/impact")):
+            if where.startswith((os.path.join(repo, "afmpipe"), os.path.join(repo, "impact"))):
                 offenders.append([name, where])
         return None
 
