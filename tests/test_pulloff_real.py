@@ -331,7 +331,7 @@ def write_figures(out: Path = OUT) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from afmpipe.curves import SEGMENTS
+    from afmpipe.curves import SEGMENTS, curve_values
 
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -341,11 +341,10 @@ def write_figures(out: Path = OUT) -> list[Path]:
                 continue
             row, curves, res = _evaluate(case, Path(tmp))
             i = case.index
-            n = int(curves["length"].values[i])
-            seg = curves["segment"].values[i, :n]
+            seg = curve_values(curves, "segment", i)  # either sample layout (padded or ragged)
             ret = seg == SEGMENTS["retract"]
-            z = curves["piezo_height"].values[i, :n][ret]
-            f = curves["force"].values[i, :n][ret]
+            z = curve_values(curves, "piezo_height", i)[ret]
+            f = curve_values(curves, "force", i)[ret]
             if z.size and z[-1] < z[0]:
                 z, f = z[::-1], f[::-1]
             fig, axes = plt.subplots(1, 2, figsize=(14, 4.2))

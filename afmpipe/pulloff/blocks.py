@@ -1,4 +1,5 @@
-"""The one pass over the data: fine-block means of force and height, and the coarse blocks made of them.
+"""The one pass over the data: fine-block means of force and height, and the coarse blocks made of them
+(compiled: :func:`afmpipe.pulloff._kernels.block_means`).
 
 A coarse block is ``b`` ~ retract/32 samples (``4 <= b <= 64``), a fine block ``b / 4``. Everything
 coarse (the free baseline, the noise) works on the N x ~32 coarse block means; the search for the
@@ -66,14 +67,12 @@ class Blocks:
 def block_statistics(yr: np.ndarray, zr: np.ndarray, b: int, nb: int) -> Blocks:
     """Fine-block means of force and z (one pass over the force), the coarse means made of them
     (a NaN makes its block invalid) and the chunk's index arrays."""
+    from ._kernels import block_means
+
     n, lr = yr.shape
     bf = b // FINE
     nf = nb * FINE
-    used = nf * bf
-    fmean = np.einsum("ijk->ij", yr[:, :used].reshape(n, nf, bf)) / bf
-    fz = 0.5 * (zr[:, 0:used:bf] + zr[:, bf - 1 : used : bf])  # z is smooth within a block
-    bmean = np.einsum("ijk->ij", fmean.reshape(n, nb, FINE)) / FINE
-    zmean = 0.5 * (fz[:, 0::FINE] + fz[:, FINE - 1 :: FINE])  # from the fine blocks: no second pass
+    fmean, fz, bmean, zmean = block_means(yr, zr, bf, nf)
     fvalid = np.isfinite(fmean) & np.isfinite(fz)
     bvalid = np.isfinite(bmean) & np.isfinite(zmean)
     if bvalid.all() and fvalid.all():  # a force map's chunk: no block to mask

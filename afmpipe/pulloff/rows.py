@@ -37,22 +37,13 @@ def wls(x: np.ndarray, y: np.ndarray, w: np.ndarray):
 
 def line_at(vals: np.ndarray, ok: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Value at column ``at`` of the least-squares line through each row's valid samples (against the
-    column index): the end of a short run of samples, with the noise of a fit instead of one sample.
+    column index): the end of a short run of samples, with the noise of a fit instead of one sample
+    (compiled: :func:`afmpipe.pulloff._kernels.line_at`; a row's result never depends on the others)."""
+    from ._kernels import line_at as compiled
 
-    The value is a weighted sum of the samples, the weights ``1/n + (u - u0)(at - u0) / Sxx`` of
-    the row's own design (every row alike: the result of a row never depends on the others)."""
-    n, m = vals.shape
-    at = np.broadcast_to(np.asarray(at, dtype=float), (n,)) - 0.5 * (m - 1)
-    u = np.arange(m, dtype=float) - 0.5 * (m - 1)  # columns about the middle
-    okf = ok.astype(float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cnt = rowsum(okf)
-        u0 = np.einsum("ij,j->i", okf, u) / cnt
-        du = u[None, :] - u0[:, None]
-        sxx = rowsum(okf * du, du)
-        lever = np.where(sxx > 0, (at - u0) / sxx, 0.0)
-        w = okf * (1.0 / cnt[:, None] + du * lever[:, None])
-        return np.where(cnt > 0, rowsum(w, np.where(ok, vals, 0.0)), np.nan)
+    n = vals.shape[0]
+    at = np.ascontiguousarray(np.broadcast_to(np.asarray(at, dtype=float), (n,)))
+    return compiled(np.asarray(vals, dtype=float), np.asarray(ok, dtype=bool), at)
 
 
 def masked_median(a: np.ndarray, mask: np.ndarray, pad: np.ndarray | None = None) -> np.ndarray:

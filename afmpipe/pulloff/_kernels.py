@@ -1,0 +1,917 @@
+"""The compiled kernels of the pull-off: one loop per curve over its samples, parallel across curves.
+
+Each kernel is the one copy of its step of the algorithm (the sections of :mod:`afmpipe.pulloff`):
+the NumPy modules call them on whole chunks of curves and keep the steps that work on a few dozen
+block means per curve. numba compiles them on first use and caches the machine code on disk
+(``cache=True``), so only the first process on a machine pays the compile time; importing this
+module imports numba (0.3-0.5 s), so it is imported only when a pull-off is computed.
+
+* :func:`block_means` -- the one pass over the retracts: fine-block means of force and height and
+  the coarse means made of them (:mod:`.blocks`).
+* :func:`free_baseline` -- the free part and its robust line (:mod:`.baseline`): the last rise,
+  the robust (Huber) line from Tukey's resistant start, the trimmed recovery, the far half's line.
+* :func:`window_level` -- the deepest level at full resolution (:mod:`.levels`, sections 2-5): the
+  window detrended by the free baseline, the ringing test and the window's noise, the running
+  mean and the bottom region, the sharp jump ending it, and the local line / parabola / hinge fit.
+* :func:`line_at` -- the end of a short least-squares line (the contact tests).
+
+``error_model="numpy"``: a division by zero gives inf or NaN, as in the NumPy steps, where the
+result is then masked.
+
+References
+----------
+[numba] (``njit``); [Tukey 1977] (the resistant line); [Huber 1981] (the M-estimator, IRLS);
+[Hoare 1961] (quickselect); [Savitzky & Golay 1964] (local polynomial fits); see
+``docs/references.md``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .settings import (
+    BELOW_DATA_SIGMA,
+    BOTTOM_FRACTION,
+    CURVATURE_SIGMA,
+    FAR_HALF_SIGMA,
+    FINE,
+    FREE_SIGMA,
+    GROW_ROUNDS,
+    HUBER_C,
+    JUMP_FRACTION,
+    JUMP_SIGMA,
+    LOCAL_NOISE,
+    MIN_FREE_BLOCKS,
+    SEED_BLOCKS,
+    SMOOTH_NOISE,
+    WELL_MODEL,
+    WINDOW_ANCHOR,
+    WINDOW_BLOCKS,
+)
+
+__all__ = ["block_means", "window_level", "WINDOW_RESULTS"]
+
+_JIT = {"cache": True, "error_model": "numpy", "nogil": True}
+#: Threads across curves (``prange``) in the kernels that loop over curves. Off: on a machine whose
+#: cores are busy (a shared 2-core box) the threads wait on each other and a parallel kernel ran
+#: 2-4x slower than the serial one; a force map is one chunk after another in any case.
+_PARALLEL = False
+_SQRT6, _SQRT_2_PI = math.sqrt(6.0), math.sqrt(2.0 / math.pi)  # mean |N(0, 6)| = sqrt(6) sqrt(2/pi)
+
+
+@njit(**_JIT)
+def _clip(x, lo, hi):  # pragma: no cover - compiled
+    """``np.clip`` of a scalar (NaN stays NaN; ``hi`` wins where lo > hi)."""
+    if x < lo:
+        x = lo
+    if x > hi:
+        x = hi
+    return x
+
+
+# ------------------------------------------------------------------------------------------ blocks
+@njit(parallel=_PARALLEL, **_JIT)
+def block_means(yr, zr, bf, nf):  # pragma: no cover - compiled
+    """Fine-block means of force (N x nf; a NaN sample makes its block NaN) and the block's height
+    (the mean of its first and last sample: z is smooth within a block), and the coarse blocks of
+    ``FINE`` fine ones (their force mean, their height from the first and last fine block)."""
+    n = yr.shape[0]
+    nb = nf // FINE
+    fmean = np.empty((n, nf))
+    fz = np.empty((n, nf))
+    bmean = np.empty((n, nb))
+    zmean = np.empty((n, nb))
+    for i in prange(n):
+        for j in range(nf):
+            s = 0.0
+            base = j * bf
+            for k in range(bf):
+                s += yr[i, base + k]
+            fmean[i, j] = s / bf
+            fz[i, j] = 0.5 * (zr[i, base] + zr[i, base + bf - 1])
+        for k in range(nb):
+            s = 0.0
+            for q in range(FINE):
+                s += fmean[i, k * FINE + q]
+            bmean[i, k] = s / FINE
+            zmean[i, k] = 0.5 * (fz[i, k * FINE] + fz[i, k * FINE + FINE - 1])
+    return fmean, fz, bmean, zmean
+
+
+# ------------------------------------------------------------------------------- the window (2-3)
+@njit(**_JIT)
+def _window(yr, zr, i, w0, width, last_valid, y0, slope, x0, y, ok, yd, c, cn):  # pragma: no cover
+    """Fill row ``i``'s window: raw samples ``y`` (the row's nearest sample outside it), ``ok``,
+    ``yd`` detrended by the baseline (0 where invalid), cumulative sums ``c`` and counts ``cn``.
+    Returns (z0, dzw): the height at the first column and per column."""
+    lr = yr.shape[1]
+    ia = min(max(w0, 0), last_valid)
+    ib = min(max(w0 + width - 1, 0), last_valid)
+    za, zb = zr[i, ia], zr[i, ib]
+    dzw = (zb - za) / (ib - ia) if ib > ia else 0.0
+    z0 = za - (ia - w0) * dzw
+    b0 = y0 + slope * (z0 - x0)
+    db = slope * dzw
+    c[0] = 0.0
+    cn[0] = 0.0
+    for j in range(width):
+        col = w0 + j
+        v = yr[i, min(max(col, 0), lr - 1)]
+        good = (0 <= col) and (col < lr) and np.isfinite(v)
+        y[j] = v
+        ok[j] = good
+        yd[j] = (v - b0) - db * j if good else 0.0
+        c[j + 1] = c[j] + yd[j]
+        cn[j + 1] = cn[j] + (1.0 if good else 0.0)
+    return z0, dzw
+
+
+@njit(**_JIT)
+def _ringing_mean(yd, width):  # pragma: no cover - compiled
+    """Mean magnitude of the second differences (a ringing lever's, a jump's or a kink's)."""
+    s = 0.0
+    for j in range(width - 2):
+        s += abs((yd[j + 2] - yd[j + 1]) - (yd[j + 1] - yd[j]))
+    return s / max(width - 2, 1)
+
+
+@njit(**_JIT)
+def _isort(buf, cnt):  # pragma: no cover - compiled
+    """Sort the first ``cnt`` entries of ``buf`` in place (insertion sort: the arrays are short;
+    no NaN among them)."""
+    for a in range(1, cnt):
+        v = buf[a]
+        b = a - 1
+        while b >= 0 and buf[b] > v:
+            buf[b + 1] = buf[b]
+            b -= 1
+        buf[b + 1] = v
+
+
+@njit(**_JIT)
+def _median_sorted(buf, cnt):  # pragma: no cover - compiled
+    """Median of the first ``cnt`` entries of ``buf`` (sorted in place; NaN if none)."""
+    if cnt == 0:
+        return np.nan
+    _isort(buf, cnt)
+    return 0.5 * (buf[(cnt - 1) // 2] + buf[cnt // 2])
+
+
+@njit(**_JIT)
+def _median_select(buf, cnt):  # pragma: no cover - compiled
+    """Median of the first ``cnt`` entries of ``buf`` (reordered in place; NaN if none) by
+    quickselect [Hoare 1961]: the lower middle value, and the upper one as the least value above
+    it (no NaN among them)."""
+    if cnt == 0:
+        return np.nan
+    lo_k = (cnt - 1) // 2
+    left, right = 0, cnt - 1
+    while left < right:
+        mid = (left + right) // 2
+        pivot = buf[mid]
+        i, j = left, right
+        while i <= j:
+            while buf[i] < pivot:
+                i += 1
+            while buf[j] > pivot:
+                j -= 1
+            if i <= j:
+                buf[i], buf[j] = buf[j], buf[i]
+                i += 1
+                j -= 1
+        if lo_k <= j:
+            right = j
+        elif lo_k >= i:
+            left = i
+        else:
+            break
+    vlo = buf[lo_k]
+    if cnt % 2 == 1:
+        return vlo
+    vhi = np.inf
+    for q in range(lo_k + 1, cnt):
+        if buf[q] < vhi:
+            vhi = buf[q]
+    return 0.5 * (vlo + vhi)
+
+
+@njit(**_JIT)
+def _window_noise(yd, ok, width, buf):  # pragma: no cover - compiled
+    """Noise of one sample from the window's second differences: 1.4826 x MAD / sqrt 6."""
+    cnt = 0
+    for j in range(width - 2):
+        if ok[j] and ok[j + 1] and ok[j + 2]:
+            buf[cnt] = abs(yd[j + 2] - 2 * yd[j + 1] + yd[j])
+            cnt += 1
+    sd = 1.4826 * _median_select(buf, cnt) / math.sqrt(6.0)
+    return sd if np.isfinite(sd) else 0.0
+
+
+@njit(**_JIT)
+def _halfwidth(sigma, depth, width):  # pragma: no cover - compiled
+    """Half-width of the running mean whose noise is ``SMOOTH_NOISE`` x the depth: 1..width/8."""
+    w = np.ceil((sigma / (SMOOTH_NOISE * max(depth, 0.0))) ** 2)
+    w = min(w, float(width)) if np.isfinite(w) else float(width)
+    return int(_clip((w - 1) // 2, 1.0, float(max(1, width // 8))))
+
+
+@njit(**_JIT)
+def _bottom_region(c, cn, ok, width, hw, sigma, s):  # pragma: no cover - compiled
+    """The running mean of ``2 hw + 1`` samples (``s``, +inf where invalid) and the run around its
+    minimum within ``BOTTOM_FRACTION`` of its depth (or two of its sigmas): (first, last, depth)."""
+    h = min(hw, (width - 1) // 2)
+    i0 = 0
+    for j in range(width):
+        lo, hi = max(j - h, 0), min(j + h + 1, width)
+        k = cn[hi] - cn[lo]
+        s[j] = (c[hi] - c[lo]) / k if (k > 0 and ok[j]) else np.inf
+        if s[j] < s[i0]:
+            i0 = j
+    low = s[i0]
+    depth = -low
+    thr = low + max(BOTTOM_FRACTION * max(depth, 0.0), 2 * sigma / math.sqrt(2 * hw + 1))
+    first, last = 0, width - 1
+    for j in range(i0 - 1, -1, -1):
+        if not s[j] <= thr:
+            first = j + 1
+            break
+    for j in range(i0 + 1, width):
+        if not s[j] <= thr:
+            last = j - 1
+            break
+    return first, last, depth
+
+
+@njit(**_JIT)
+def _mean_between(c, cn, width, lo, hi):  # pragma: no cover - compiled
+    """Mean of the valid detrended samples in columns [lo, hi) (NaN where none)."""
+    lo, hi = min(max(lo, 0), width), min(max(hi, 0), width)
+    k = cn[hi] - cn[lo]
+    return (c[hi] - c[lo]) / k if k > 0 else np.nan
+
+
+@njit(**_JIT)
+def _jump_end(c, cn, width, last, hw, depth, sigma_w):  # pragma: no cover - compiled
+    """The largest step (mean of the next h samples minus the mean of the last h, h = hw + 1)
+    within h samples of the region's end: (p, the last attached sample; whether it is sharp)."""
+    h = hw + 1
+    best, p_best = -np.inf, last - h
+    for p in range(last - h, last + h + 1):
+        if p + 1 - h < 0 or p + h >= width:
+            continue
+        step = _mean_between(c, cn, width, p + 1, p + 1 + h) - _mean_between(c, cn, width, p + 1 - h, p + 1)
+        if np.isfinite(step) and step > best:
+            best, p_best = step, p
+    sharp = (best > JUMP_FRACTION * depth) and (best > JUMP_SIGMA * sigma_w * math.sqrt(2.0 / h))
+    return p_best, sharp
+
+
+# ------------------------------------------------------------------------------- local fits (5)
+@njit(**_JIT)
+def _power_sums(yd, ok, width, first, last, centre, scale, out):  # pragma: no cover - compiled
+    """Sums over the region [first, last] (valid samples): of u^p (p = 0..4), of y u^p (p = 0..2)
+    and of y^2, u = (column - centre) / scale, into ``out[0:8]``. The raw moments are taken about
+    the window's middle and moved to u by the binomial expansion (no cancellation of the offset)."""
+    mid = 0.5 * (width - 1)
+    r = out[9:14]
+    ry = out[14:17]
+    r[:] = 0.0
+    ry[:] = 0.0
+    yy = 0.0
+    for j in range(max(first, 0), min(last, width - 1) + 1):
+        if not ok[j]:
+            continue
+        x = j - mid
+        v = yd[j]
+        xp = 1.0
+        for p in range(5):
+            r[p] += xp
+            if p < 3:
+                ry[p] += v * xp
+            xp *= x
+        yy += v * v
+    cc = centre - mid
+    for p in range(5):
+        out[p] = _shifted(r, p, cc) / scale**p
+    for p in range(3):
+        out[5 + p] = _shifted(ry, p, cc) / scale**p
+    out[8] = yy
+
+
+@njit(**_JIT)
+def _shifted(r, p, cc):  # pragma: no cover - compiled
+    """sum_k C(p, k) (-cc)^(p-k) r_k: the p-th moment about ``cc`` from raw moments about 0."""
+    acc = 0.0
+    binom = 1.0
+    for k in range(p + 1):
+        acc += binom * (-cc) ** (p - k) * r[k]
+        binom = binom * (p - k) / (k + 1)
+    return acc
+
+
+@njit(**_JIT)
+def _line_fit(sm, ua, ue):  # pragma: no cover - compiled
+    """The least-squares line's minimum over [ua, ue] (at an end): (value, at, var, rss, slope)."""
+    s0, s1, s2, t0, t1, yy = sm[0], sm[1], sm[2], sm[5], sm[6], sm[8]
+    sxx = s2 - s1 * s1 / s0
+    a1 = (t1 - s1 * t0 / s0) / sxx if sxx > 0 else 0.0
+    a0 = t0 / s0 - a1 * s1 / s0
+    at = ue if a1 < 0 else ua
+    var = 1.0 / s0 + (at - s1 / s0) ** 2 / (sxx if sxx > 0 else np.inf)
+    rss = yy - a0 * t0 - a1 * (t1 - s1 * a0) - a1 * a0 * s1
+    return a0 + a1 * at, at, var, rss, a1
+
+
+@njit(**_JIT)
+def _parabola_fit(sm, ua, ue, sigma_w):  # pragma: no cover - compiled
+    """The least-squares parabola's vertex (or lower end) over [ua, ue], from the cofactors of the
+    normal equations' Hankel matrix: (value, at, var, rss, curves upward by CURVATURE_SIGMA s.e.);
+    NaN where the matrix is singular or the region has fewer than 5 samples."""
+    s0, s1, s2, s3, s4, t0, t1, t2, yy = sm[0], sm[1], sm[2], sm[3], sm[4], sm[5], sm[6], sm[7], sm[8]
+    c00, c01, c02 = s2 * s4 - s3 * s3, s2 * s3 - s1 * s4, s1 * s3 - s2 * s2
+    c11, c12, c22 = s0 * s4 - s2 * s2, s1 * s2 - s0 * s3, s0 * s2 - s1 * s1
+    det = s0 * c00 + s1 * c01 + s2 * c02
+    if not ((s0 >= 5) and np.isfinite(det) and (abs(det) > 1e-12 * abs(s0 * s2 * s4))):
+        return np.nan, np.nan, np.nan, np.nan, False
+    i00, i01, i02, i11, i12, i22 = c00 / det, c01 / det, c02 / det, c11 / det, c12 / det, c22 / det
+    a0 = i00 * t0 + i01 * t1 + i02 * t2
+    a1 = i01 * t0 + i11 * t1 + i12 * t2
+    a2 = i02 * t0 + i12 * t1 + i22 * t2
+    uv = np.nan
+    if a2 > 0:
+        uv = _clip(-a1 / (2 * a2), ua, ue)
+    if not np.isfinite(uv):
+        lo = a0 + a1 * ua + a2 * ua * ua
+        hi = a0 + a1 * ue + a2 * ue * ue
+        uv = ua if lo < hi else ue
+    value = a0 + a1 * uv + a2 * uv * uv
+    var = i00 + 2 * uv * i01 + uv * uv * (2 * i02 + i11) + 2 * uv**3 * i12 + uv**4 * i22
+    rss = yy - (a0 * t0 + a1 * t1 + a2 * t2)
+    curved = a2 > CURVATURE_SIGMA * sigma_w * math.sqrt(max(i22, 0.0))
+    return value, uv, var, rss, curved
+
+
+@njit(**_JIT)
+def _hinge_fit(yd, ok, width, first, last, centre, scale, scratch):  # pragma: no cover - compiled
+    """A kinked bottom: a line falling to a kink and a parabola rising from it, continuous there,
+    the kink at each valid sample of the region in turn, the best by residual sum of squares (the
+    left and right normal equations decouple but for the value at the kink: a Schur complement).
+    Returns (level, at [u], var, rss), NaN where no kink gives a falling left and rising right."""
+    tot = scratch[0:8]  # sums over the region of u^0..4 and y u^0..2 (for the right side)
+    tot[:] = 0.0
+    yy = 0.0
+    for j in range(width):
+        if ok[j] and first <= j <= last:
+            u = (j - centre) / scale
+            v = yd[j]
+            tot[0] += 1.0
+            tot[1] += u
+            tot[2] += u * u
+            tot[3] += u**3
+            tot[4] += u**4
+            tot[5] += v
+            tot[6] += v * u
+            tot[7] += v * u * u
+            yy += v * v
+    left = scratch[8:16]  # the same sums left of the candidate kink
+    left[:] = 0.0
+    best_rss, best = np.inf, (np.nan, np.nan, np.nan, np.nan)
+    for j in range(width):
+        inside = ok[j] and first <= j <= last
+        k = (j - centre) / scale
+        if inside:
+            lv0, lv1, lv2, lv5, lv6 = left[0], left[1], left[2], left[5], left[6]
+            l1 = lv1 - k * lv0
+            l2 = left[2] - 2 * k * lv1 + k * k * lv0
+            ly = lv6 - k * lv5
+            r0, r1u, r2u, r3u, r4u = (tot[0] - lv0, tot[1] - lv1, tot[2] - lv2, tot[3] - left[3],
+                                      tot[4] - left[4])
+            ry0, ry1, ry2 = tot[5] - lv5, tot[6] - lv6, tot[7] - left[7]
+            r1 = r1u - k * r0
+            r2 = r2u - 2 * k * r1u + k * k * r0
+            r3 = r3u - 3 * k * r2u + 3 * k * k * r1u - k**3 * r0
+            r4 = r4u - 4 * k * r3u + 6 * k * k * r2u - 4 * k**3 * r1u + k**4 * r0
+            r1y = ry1 - k * ry0
+            r2y = ry2 - 2 * k * ry1 + k * k * ry0
+            det_r = r2 * r4 - r3 * r3
+            ig1, ig2 = (r4 * r1 - r3 * r2) / det_r, (r2 * r2 - r3 * r1) / det_r
+            ih1, ih2 = (r4 * r1y - r3 * r2y) / det_r, (r2 * r2y - r3 * r1y) / det_r
+            schur = tot[0] - l1 * l1 / l2 - (r1 * ig1 + r2 * ig2)
+            cval = (tot[5] - l1 * ly / l2 - (r1 * ih1 + r2 * ih2)) / schur
+            bl = (ly - l1 * cval) / l2
+            br, cr = ih1 - ig1 * cval, ih2 - ig2 * cval
+            rss = yy - cval * tot[5] - bl * ly - br * r1y - cr * r2y
+            dip = _clip(-br / (2 * cr) if br < 0 else 0.0, 0.0, max(1.0 - k, 0.0))
+            level = cval + br * dip + cr * dip * dip
+            valid = ((lv0 >= 2) and (r0 >= 4) and (bl < 0) and ((br >= 0) or (cr > 0)) and np.isfinite(rss)
+                     and (schur > 0) and np.isfinite(level))
+            if valid and rss < best_rss:
+                best_rss, best = rss, (level, k + dip, 1.0 / schur, rss)
+            u = k
+            v = yd[j]
+            left[0] += 1.0
+            left[1] += u
+            left[2] += u * u
+            left[3] += u**3
+            left[4] += u**4
+            left[5] += v
+            left[6] += v * u
+            left[7] += v * u * u
+    return best
+
+
+@njit(**_JIT)
+def _local_fit(yd, ok, width, first, last, sharp, sigma_w, sm):  # pragma: no cover - compiled
+    """The level from the region's samples (:func:`afmpipe.pulloff.levels.deepest_level`): past a
+    sharp jump, the line (the parabola where it curves upward significantly) to half a sample past
+    the last attached sample; in a well, the parabola or the hinge, whichever leaves the smaller
+    residuals after a penalty of ln(n) white-noise variances for the kink. Returns (value, at
+    [column], var, slope per sample)."""
+    centre = 0.5 * (first + last)
+    scale = max(0.5 * (last - first), 1.0)
+    _power_sums(yd, ok, width, first, last, centre, scale, sm)
+    ua = (first - centre) / scale
+    ue = (last - centre) / scale + (0.5 if sharp else 0.0) / scale
+    value, at, var, rss, slope = _line_fit(sm, ua, ue)
+    pv, pa, pvar, prss, curved = _parabola_fit(sm, ua, ue, sigma_w)
+    if curved and np.isfinite(pv):
+        value, at, var, rss = pv, pa, pvar, prss
+    if not sharp:
+        hv, ha, hvar, hrss = _hinge_fit(yd, ok, width, first, last, centre, scale, sm[17:33])
+        penalty = sigma_w**2 * math.log(max(sm[0], 2.0))
+        base_rss = rss if np.isfinite(rss) else np.inf
+        if np.isfinite(hv) and hrss + penalty < base_rss:
+            value, at, var = hv, ha, hvar
+    return value, centre + at * scale, var, slope / scale
+
+
+# --------------------------------------------------------------------------------- the level (1-5)
+#: The per-curve outputs of :func:`window_level`, in the order of its result array's columns.
+WINDOW_RESULTS = ("depth", "z", "var", "sharp", "z_jump", "noise")
+
+
+@njit(parallel=_PARALLEL, **_JIT)
+def window_level(yr, zr, kend, b, bf, kf, y0, slope, x0, sigma, var_w, var_lf, depth0,
+                 fit):  # pragma: no cover - compiled
+    """The deepest attached level of each curve, at full resolution (:mod:`afmpipe.pulloff.levels`).
+
+    Parameters
+    ----------
+    yr, zr
+        The retracts (N x Lr, contact -> free), ``kend`` each one's last valid coarse block, ``b`` /
+        ``bf`` the coarse / fine block size.
+    kf
+        The deepest fine block of each curve.
+    y0, slope, x0
+        The free baseline ``y0 + slope (z - x0)``.
+    sigma, var_w, var_lf
+        The free part's noise sigma and its white and low-frequency variances.
+    depth0
+        The deepest fine block's depth below the baseline.
+    fit
+        Method ``"fit"`` (True) or ``"min"`` (False).
+
+    Returns
+    -------
+    out, y, ok
+        ``out`` N x 6, the columns of :data:`WINDOW_RESULTS` (``sharp`` as 0/1); the window's raw
+        samples and their validity (N x width, for the saturation test).
+    """
+    n = yr.shape[0]
+    width = WINDOW_BLOCKS * b
+    out = np.empty((n, 6))
+    ys = np.empty((n, width))
+    oks = np.empty((n, width), dtype=np.bool_)
+    yd = np.empty(width)
+    c = np.empty(width + 1)
+    cn = np.empty(width + 1)
+    s = np.empty(width)
+    buf = np.empty(width)
+    sm = np.empty(33)  # the power sums (9), their raw moments (8), the hinge's sums (16)
+    for i in range(n):
+        w0 = kf[i] * bf + bf // 2 - int(WINDOW_ANCHOR * width)
+        z0, dzw = _window(yr, zr, i, w0, width, (kend[i] + 1) * b - 1, y0[i], slope[i], x0[i],
+                          ys[i], oks[i], yd, c, cn)
+        ok = oks[i]
+        # the noise at the bottom: the window's own where it is LOCAL_NOISE times the free part's
+        sig, sig_w = sigma[i], math.sqrt(var_w[i])
+        if not _ringing_mean(yd, width) < LOCAL_NOISE * sigma[i] * _SQRT6 * _SQRT_2_PI:
+            local = _window_noise(yd, ok, width, buf)
+            if local > LOCAL_NOISE * sigma[i]:
+                sig, sig_w = local, local
+        hw = _halfwidth(sig, depth0[i], width)
+        first, last, depth_s = _bottom_region(c, cn, ok, width, hw, sig, s)
+        p, sharp = _jump_end(c, cn, width, last, hw, depth_s, sig_w)
+        sharp = sharp and p >= first
+        if sharp:
+            last = p
+        if fit:
+            deepest = np.inf
+            for j in range(first, last + 1):
+                if ok[j] and yd[j] < deepest:
+                    deepest = yd[j]
+            value, at, fvar, lslope = _local_fit(yd, ok, width, first, last, sharp, sig_w, sm)
+            half_step = 0.5 * abs(lslope) if sharp else 0.0
+            floor = deepest - BELOW_DATA_SIGMA * sig - half_step
+            level = np.nan if (np.isnan(value) or np.isnan(floor)) else (value if value > floor else floor)
+            extra = lslope**2 / 12.0 if sharp else (WELL_MODEL * level) ** 2
+            var = var_w[i] * fvar + var_lf[i] + extra
+        else:
+            at, level = 0, np.inf
+            for j in range(0, last + 1):
+                if ok[j] and yd[j] < level:
+                    at, level = j, yd[j]
+            var = var_w[i] + var_lf[i]
+        if not np.isfinite(level):
+            level = np.nan
+        out[i, 0] = -level
+        out[i, 1] = z0 + at * dzw
+        out[i, 2] = var
+        out[i, 3] = 1.0 if sharp else 0.0
+        out[i, 4] = z0 + (last + 0.5) * dzw if sharp else np.nan
+        out[i, 5] = sig
+    return out, ys, oks
+
+
+# --------------------------------------------------------------------- the free baseline (4)
+@njit(**_JIT)
+def _nanmin2(a, b):  # pragma: no cover - compiled
+    """``np.minimum`` of two scalars (NaN propagates)."""
+    if a != a or b != b:
+        return np.nan
+    return a if a < b else b
+
+
+@njit(**_JIT)
+def _nanmax2(a, b):  # pragma: no cover - compiled
+    """``np.maximum`` of two scalars (NaN propagates)."""
+    if a != a or b != b:
+        return np.nan
+    return a if a > b else b
+
+
+@njit(**_JIT)
+def _fmax(a, b):  # pragma: no cover - compiled
+    """``np.fmax`` of two scalars (a NaN gives way to the other)."""
+    if a != a:
+        return b
+    if b != b:
+        return a
+    return a if a > b else b
+
+
+@njit(**_JIT)
+def _masked_median(a, mask, buf):  # pragma: no cover - compiled
+    """Median of ``a`` over ``mask`` (NaN if empty), ordered as a row of the masked values among
+    +inf pads for the others (NaN last), as :func:`afmpipe.pulloff.rows.masked_median` does: the
+    mean of the middle two of the masked count."""
+    nb = a.shape[0]
+    cnt = 0
+    m1 = 0
+    for k in range(nb):
+        if mask[k]:
+            cnt += 1
+            if a[k] == a[k]:
+                buf[m1] = a[k]
+                m1 += 1
+    if cnt == 0:
+        return np.nan
+    _isort(buf, m1)
+    npad = nb - cnt
+    lo, hi = (cnt - 1) // 2, cnt // 2
+    vlo = buf[lo] if lo < m1 else (np.inf if lo < m1 + npad else np.nan)
+    vhi = buf[hi] if hi < m1 else (np.inf if hi < m1 + npad else np.nan)
+    return 0.5 * (vlo + vhi)
+
+
+@njit(**_JIT)
+def _resistant_start(x, y, mask, buf, left, right):  # pragma: no cover - compiled
+    """Tukey's resistant line: through the medians of y in the first and the second half of the
+    masked points, x at the halves' means. Returns (y0, slope, x0), zeros where undefined."""
+    nb = mask.shape[0]
+    first, last = 0, nb - 1
+    for k in range(nb):
+        if mask[k]:
+            first = k
+            break
+    for k in range(nb - 1, -1, -1):
+        if mask[k]:
+            last = k
+            break
+    mid = (first + last + 1) / 2.0
+    nl = xl = nr = xr = 0.0
+    for k in range(nb):
+        left[k] = False
+        right[k] = False
+        if mask[k]:
+            if k < mid:
+                left[k] = True
+                nl += 1.0
+                xl += x[k]
+            else:
+                right[k] = True
+                nr += 1.0
+                xr += x[k]
+    xl, xr = xl / nl, xr / nr
+    yl, yr = _masked_median(y, left, buf), _masked_median(y, right, buf)
+    slope = (yr - yl) / (xr - xl)
+    x0 = 0.5 * (xl + xr)
+    y0 = 0.5 * (yl + yr)
+    if np.isfinite(slope) and np.isfinite(y0) and np.isfinite(x0):
+        return y0, slope, x0
+    return 0.0, 0.0, 0.0
+
+
+@njit(**_JIT)
+def _robust_line(x, y, mask, y0, slope, x0, start, fk, bk, line):  # pragma: no cover - compiled
+    """One Huber IRLS round [Huber 1981] of a straight line over ``mask`` (x, y finite), started
+    from Tukey's resistant line (``start`` False) or from (y0, slope, x0), with the scale fixed at
+    1.4826 x the MAD of the start's residuals, so that a few outlying blocks at the edge (a late
+    rupture, a ringing) cannot lever the line. Writes
+    (y0, slope, x0, sw, sxx, sigma, rsigma) into ``line``; ``fk`` / ``bk`` are scratch rows
+    (:data:`_SCRATCH`)."""
+    nb = x.shape[0]
+    buf, r, ar, w = fk[0], fk[2], fk[3], fk[4]
+    if not start:
+        y0, slope, x0 = _resistant_start(x, y, mask, buf, bk[1], bk[2])
+    n = 0.0
+    sx = 0.0
+    for k in range(nb):
+        if mask[k]:
+            n += 1.0
+            sx += x[k]
+    xm = sx / n if n > 0 else 0.0
+    a0 = y0 + slope * (xm - x0)
+    for k in range(nb):
+        r[k] = ((y[k] - a0) - slope * (x[k] - xm)) * (1.0 if mask[k] else 0.0)
+        ar[k] = abs(r[k])
+    rsigma = 1.4826 * _masked_median(ar, mask, buf)
+    scale = (rsigma if (np.isfinite(rsigma) and rsigma > 0) else np.inf) * HUBER_C
+    sw = swx = swy = swxx = swxy = 0.0
+    for k in range(nb):
+        mf = 1.0 if mask[k] else 0.0
+        w[k] = _nanmin2(mf, (scale if mask[k] else 0.0) / _nanmax2(abs(r[k]), 1e-300))
+        xc = x[k] - xm
+        wx = w[k] * xc
+        sw += w[k]
+        swx += wx
+        swy += w[k] * y[k]
+        swxx += wx * xc
+        swxy += wx * y[k]
+    dx0 = swx / sw
+    sxx = swxx - swx * dx0
+    slope = (swxy - dx0 * swy) / sxx
+    y0 = swy / sw
+    if not np.isfinite(slope):
+        slope = 0.0
+    x0 = xm + dx0
+    a0 = y0 - slope * dx0
+    swrr = 0.0
+    for k in range(nb):
+        rk = ((y[k] - a0) - slope * (x[k] - xm)) * (1.0 if mask[k] else 0.0)
+        swrr += (w[k] * rk) * rk
+    sigma = math.sqrt(swrr / sw * n / max(n - 2, 1.0))
+    line[0], line[1], line[2], line[3], line[4], line[5], line[6] = y0, slope, x0, sw, sxx, sigma, rsigma
+
+
+@njit(**_JIT)
+def _far_line_at(zmean0, bmean0, bvalid, kend, out):  # pragma: no cover - compiled
+    """The line through the means of the two quarters of the far half of the valid blocks, at every
+    block (-inf where undefined): where the free baseline runs if the far half is free."""
+    nb = zmean0.shape[0]
+    h0 = (kend + 1) // 2
+    h1 = (h0 + kend + 1) // 2
+    na = za = ya = nbb = zb = yb = 0.0
+    for k in range(nb):
+        if bvalid[k] and h0 <= k < h1:
+            na += 1.0
+            za += zmean0[k]
+            ya += bmean0[k]
+        if bvalid[k] and h1 <= k <= kend:
+            nbb += 1.0
+            zb += zmean0[k]
+            yb += bmean0[k]
+    za, zb, ya, yb = za / na, zb / nbb, ya / na, yb / nbb
+    slope = (yb - ya) / (zb - za) if zb != za else 0.0
+    for k in range(nb):
+        v = ya + slope * (zmean0[k] - za)
+        out[k] = v if np.isfinite(v) else -np.inf
+
+
+@njit(**_JIT)
+def _last_rise(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma, event_fraction,
+               farline):  # pragma: no cover - compiled
+    """The block of the last rise of the block means (a lag-2 difference) that starts below the far
+    end's level: the final detachment, found without a baseline (-1: none); and the last block of
+    the run from the start above that level by the same threshold (the end of the contact line;
+    -1: none).
+
+    A rise counts when it and the depth it starts from (below the level of the last two blocks)
+    exceed ``event_sigma`` sigmas of a lag-2 difference of white block noise and ``event_fraction``
+    of the deepest block's depth below that level (the rupture events' own thresholds). Among the
+    last two blocks only a rise of half that depth counts (a detachment at the very end of the ramp,
+    not the low-frequency wander of the far end's own level). A block of the contact line's run lies
+    above the far half's line too (:func:`_far_line_at`): a baseline tilted down toward the far end
+    lies above the far end's level all along, and is no contact line.
+    """
+    nb = bmean.shape[0]
+    far = 0.5 * (bmean[max(kend - 1, 0)] + bmean[kend])
+    low = np.inf
+    for k in range(nb):
+        if bvalid[k] and bmean[k] < low:
+            low = bmean[k]
+    depth = far - low
+    thr = _fmax(event_sigma * math.sqrt(2.0) * sig_bw, event_fraction * abs(depth))
+    _far_line_at(zmean0, bmean0, bvalid, kend, farline)
+    late_from = max(kend - (SEED_BLOCKS - 1), 0)  # late: k + 2 > late_from
+    k_rise, k_above = -1, -1
+    running = True
+    for k in range(nb):
+        late = k + 2 > late_from
+        if 1 <= k <= nb - 2 and k < kend:
+            d = bmean[k + 1] - bmean[k - 1]
+            rise = (d > thr) and (bmean[k - 1] < far - thr)
+            if rise and ((not late) or d >= 0.5 * depth):
+                k_rise = k
+        level = _fmax(far, farline[k])
+        running = running and (bmean[k] > level + thr) and not late
+        if running:
+            k_above = k
+    return k_rise, k_above
+
+
+@njit(**_JIT)
+def _trim_tail(zmean0, bmean0, bvalid, kend, line, k_free, sig_bw, fk, bk):  # pragma: no cover - compiled
+    """The free part less a slow recovery at its start: from its far half back to the block after
+    the last one that lies more than ``FREE_SIGMA`` sigmas off ``line``, the sigma being the blocks'
+    robust scatter about it in the far half (which has settled; its low-frequency wander is part
+    of the scatter) and the slope's share of the prediction at most that much again. The far half
+    always stays. Returns the free part's new first block."""
+    nb = zmean0.shape[0]
+    half = k_free + (kend - k_free + 1) // 2
+    buf, resid, aresid, far = fk[0], fk[5], fk[6], bk[3]
+    for k in range(nb):
+        resid[k] = bmean0[k] - (line[0] + line[1] * (zmean0[k] - line[2]))
+        aresid[k] = abs(resid[k])
+        far[k] = bvalid[k] and k >= k_free and k >= half
+    scatter = 1.4826 * _masked_median(aresid, far, buf)
+    scale = _fmax(scatter if np.isfinite(scatter) else 0.0, sig_bw)
+    sxx = line[4] if line[4] > 0 else np.inf
+    last_bad = -1
+    for k in range(nb):
+        if bvalid[k] and k_free <= k < half:
+            lever = _nanmin2((zmean0[k] - line[2]) ** 2 / sxx, 1.0)
+            psd = scale * math.sqrt(1.0 + 1.0 / _nanmax2(line[3], 1e-300) + lever)
+            if aresid[k] > FREE_SIGMA * psd:
+                last_bad = k
+    return max(last_bad + 1, k_free)
+
+
+@njit(**_JIT)
+def _wander(z, y, mask, sig_bw, u):  # pragma: no cover - compiled
+    """The low-frequency wander of the blocks of ``mask``: their RMS residual about a parabola (which
+    takes up a recovery's smooth curve, not a random walk's turns) beyond the white noise."""
+    nb = z.shape[0]
+    n = sz = 0.0
+    for k in range(nb):
+        if mask[k]:
+            n += 1.0
+            sz += z[k]
+    z0 = sz / n
+    suu = 0.0
+    for k in range(nb):
+        u[k] = 0.0
+        if mask[k]:
+            u[k] = z[k] - z0
+            suu += u[k] * u[k]
+    scale = math.sqrt(suu / n)
+    div = scale if scale > 0 else 1.0
+    a = np.zeros((3, 3))
+    t = np.zeros(3)
+    for k in range(nb):
+        if mask[k]:
+            uk = u[k] / div
+            col = (1.0, uk, uk * uk)
+            for p in range(3):
+                t[p] += col[p] * y[k]
+                for q in range(3):
+                    a[p, q] += col[p] * col[q]
+    ok = abs(np.linalg.det(a)) > 1e-12
+    rms2 = 0.0
+    if ok and n > 4:
+        coef = np.linalg.solve(a, t)
+        for k in range(nb):
+            if mask[k]:
+                uk = u[k] / div
+                rms2 += (y[k] - (coef[0] + coef[1] * uk + coef[2] * uk * uk)) ** 2
+        rms2 /= max(n - 3, 1.0)
+    return math.sqrt(max(rms2 - sig_bw**2, 0.0))
+
+
+@njit(**_JIT)
+def _far_half_line(zmean0, bmean0, bvalid, plain, k_free, n_free, sig_bw, fk, bk, line_far,
+                   line):  # pragma: no cover - compiled
+    """The line of the free part's far half where its near half lies below it by more than
+    ``FAR_HALF_SIGMA`` times the far half's block scatter and its wander (a recovery still under way
+    when the free part starts: carried back to the pull-off, the whole part's slope would take it
+    for a tilt); else ``plain``. Only curves whose free part starts below ``plain`` itself are
+    tried. Writes ``line``."""
+    nb = zmean0.shape[0]
+    line[:] = plain
+    if n_free < 4:
+        return
+    half = k_free + n_free // 2
+    buf, resid, aresid = fk[0], fk[5], fk[6]
+    far, near, start, both = bk[3], bk[4], bk[5], bk[6]
+    for k in range(nb):
+        far[k] = bvalid[k] and k >= half
+        near[k] = bvalid[k] and k >= k_free and not far[k]
+        start[k] = near[k] and k < k_free + max(n_free // 4, 1)
+        resid[k] = bmean0[k] - (plain[0] + plain[1] * (zmean0[k] - plain[2]))
+    if not _masked_median(resid, start, buf) < -sig_bw:
+        return
+    _robust_line(zmean0, bmean0, far, 0.0, 0.0, 0.0, False, fk, bk, line_far)
+    for k in range(nb):
+        resid[k] = bmean0[k] - (line_far[0] + line_far[1] * (zmean0[k] - line_far[2]))
+        aresid[k] = abs(resid[k])
+        both[k] = far[k] or near[k]
+    scatter = _fmax(1.4826 * _masked_median(aresid, far, buf), sig_bw)
+    wander = _wander(zmean0, bmean0, both, sig_bw, fk[7])
+    if _masked_median(resid, near, buf) < -FAR_HALF_SIGMA * math.sqrt(scatter**2 + wander**2):
+        line[:] = line_far
+
+
+@njit(parallel=_PARALLEL, **_JIT)
+def free_baseline(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma,
+                  event_fraction):  # pragma: no cover - compiled
+    """The free part and its baseline, per curve (the steps are in
+    :func:`afmpipe.pulloff.baseline.free_baseline`'s docstring). Returns (line N x 7, plain N x 7,
+    k_free, too_few); a line's columns are (y0, slope, x0, sw, sxx, sigma, rsigma) of
+    :class:`~afmpipe.pulloff.baseline.Line`."""
+    n, nb = bmean.shape
+    lines = np.empty((n, 7))
+    plains = np.empty((n, 7))
+    k_free_out = np.empty(n, dtype=np.int64)
+    too_few = np.empty(n, dtype=np.bool_)
+    fk = np.empty((8, nb))  # scratch rows: median buffer, far line, residuals, weights, ...
+    bk = np.empty((7, nb), dtype=np.bool_)  # scratch masks
+    first = np.empty(7)
+    line_far = np.empty(7)
+    mask = bk[0]
+    for i in range(n):
+        ke = kend[i]
+        seed = max(ke - (SEED_BLOCKS - 1), 0)
+        k_rise, k_above = _last_rise(bmean[i], zmean0[i], bmean0[i], bvalid[i], ke, sig_bw[i], event_sigma,
+                                     event_fraction, fk[1])
+        k_free = min(max(k_rise, k_above) + 1, seed)
+        for _ in range(GROW_ROUNDS):
+            for k in range(nb):
+                mask[k] = bvalid[i, k] and k >= k_free
+            _robust_line(zmean0[i], bmean0[i], mask, first[0], first[1], first[2], _ > 0, fk, bk, first)
+            k_free = _trim_tail(zmean0[i], bmean0[i], bvalid[i], ke, first, k_free, sig_bw[i], fk, bk)
+        n_free = 0
+        for k in range(nb):
+            if bvalid[i, k] and k >= k_free:
+                n_free += 1
+        gap = 1 if n_free >= 2 * MIN_FREE_BLOCKS + 2 else 0
+        for k in range(nb):
+            mask[k] = bvalid[i, k] and k >= k_free + gap
+        _robust_line(zmean0[i], bmean0[i], mask, first[0], first[1], first[2], True, fk, bk, plains[i])
+        _far_half_line(zmean0[i], bmean0[i], bvalid[i], plains[i], k_free, n_free, sig_bw[i], fk, bk,
+                       line_far, lines[i])
+        k_free_out[i] = k_free
+        too_few[i] = (n_free < MIN_FREE_BLOCKS) or (k_rise >= seed)
+    return lines, plains, k_free_out, too_few
+
+
+# ------------------------------------------------------------------------------------------- rows
+@njit(**_JIT)
+def line_at(vals, ok, at):  # pragma: no cover - compiled
+    """Per row, the value at column ``at`` of the least-squares line through the valid samples
+    against the column index: a weighted sum of the samples,
+    the weights ``1/n + (u - u0)(at - u0) / Sxx`` of the row's own design; NaN for no sample."""
+    n, m = vals.shape
+    out = np.empty(n)
+    half = 0.5 * (m - 1)
+    for i in range(n):
+        cnt = su = 0.0
+        for j in range(m):
+            if ok[i, j]:
+                cnt += 1.0
+                su += j - half
+        u0 = su / cnt
+        sxx = 0.0
+        for j in range(m):
+            if ok[i, j]:
+                du = (j - half) - u0
+                sxx += du * du
+        lever = ((at[i] - half) - u0) / sxx if sxx > 0 else 0.0
+        acc = 0.0
+        for j in range(m):
+            if ok[i, j]:
+                acc += (1.0 / cnt + ((j - half) - u0) * lever) * vals[i, j]
+        out[i] = acc if cnt > 0 else np.nan
+    return out
