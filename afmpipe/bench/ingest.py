@@ -2,9 +2,11 @@
 
 * JPK binary / .ibw / HDF5 / TSV: ``afmpipe.io.read_curves`` (calibrated Dataset, UTC times, adapter
   fixes) against ``afmformats.load_data`` alone with every curve's force/height/segment/time
-  materialised (afmformats loads columns lazily). Target: overhead <= 1.3x.
-* Text: ``read_curves`` against ``pandas.read_csv`` of the same numeric block (header rows skipped,
-  the same separator). Target: overhead <= 1.5x.
+  materialised (afmformats loads columns lazily). Target: <= 1.2x.
+* Text: ``read_curves`` against ``pandas.read_csv`` of the same numeric block as a user would call
+  it (the path; the header skipped by ``skiprows`` or ``comment``; the file's separator, decimal
+  mark and encoding; for afmpipe's own format its whitespace separator and column names). Target:
+  <= 1.3x for a small file (< 10 k points), <= 1.2x for a large one.
 
 The real files come from a folder of other labs' files (``real_data``; by default
 ``../shared/real_data`` seen from the current folder); those absent are left out, the synthetic text
@@ -14,7 +16,6 @@ files are always timed. Best of N alternating runs. Prints a table (and writes i
 
 from __future__ import annotations
 
-import io
 import statistics
 import tempfile
 import time
@@ -35,6 +36,16 @@ __all__ = ["run_bench", "format_table", "main", "Row", "DEFAULT_REAL_DATA"]
 
 #: Where the real files are looked for by default (relative to the current folder: the repository's).
 DEFAULT_REAL_DATA = Path("..") / "shared" / "real_data"
+
+#: Targets (our time / the baseline's): the afmformats path, and text below / above SMALL points.
+TARGET_BINARY = 1.2
+TARGET_TEXT_SMALL, TARGET_TEXT_LARGE, SMALL = 1.3, 1.2, 10_000
+
+
+def text_target(points: int) -> float:
+    """The text target for a file of ``points`` samples."""
+    return TARGET_TEXT_SMALL if points < SMALL else TARGET_TEXT_LARGE
+
 
 SESSION = SimpleNamespace(probe=SimpleNamespace(spring_constant=0.05, deflection_sensitivity=50e-9,
                                                 calibration="fill"))
@@ -70,31 +81,24 @@ def _afmformats_alone(path: Path):
     return data
 
 
-def _block_after(path: Path, is_header_end):
-    """pandas.read_csv of the numeric block that follows the header (file read included)."""
-
-    def find(data: bytes) -> int:
-        pos = 0
-        while pos < len(data):
-            end = data.find(b"\n", pos)
-            end = len(data) if end < 0 else end
-            if is_header_end(data[pos:end]):
-                return end + 1
-            pos = end + 1
+def _lines_before(path: Path, is_header_end) -> int:
+    """The number of lines up to and including the header's last line (what a user counts once,
+    looking at the file, and passes as ``skiprows``); 0 without a header."""
+    if is_header_end is None:
         return 0
+    lines = path.read_bytes().replace(b"\r\n", b"\n").replace(b"\r", b"\n").split(b"\n")
+    return next((i + 1 for i, line in enumerate(lines) if is_header_end(line)), 0)
 
-    return find
 
-
-def _pandas(path: Path, header_end, sep: str, decimal: str = ".", normalize: bool = False, comment=None):
-    find = _block_after(path, header_end) if header_end else (lambda data: 0)
+def _pandas(path: Path, header_end=None, **options):
+    """``pandas.read_csv`` of the file's numeric block as a user would call it: the path (so the
+    file is read by pandas), the header's lines skipped by count (or by ``comment``), the
+    separator, decimal mark and encoding the file needs; nothing else."""
+    skip = _lines_before(path, header_end)
+    kw = {"header": None, **({"skiprows": skip} if skip else {}), **options}
 
     def run():
-        data = path.read_bytes()
-        if normalize:
-            data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-        return pd.read_csv(io.BytesIO(data[find(data):]), sep=sep, header=None, decimal=decimal,
-                           encoding="latin-1", comment=comment)
+        return pd.read_csv(path, **kw)
 
     return run
 
@@ -118,7 +122,7 @@ def _binary_rows(real: Path, repeat: int) -> list[Row]:
         ours, base = _pair(lambda p=p: read_curves(p, None, SESSION), lambda p=p: _afmformats_alone(p),
                            repeat)
         n = int(read_curves(p, None, SESSION)["length"].sum())
-        rows.append(Row("afmformats", p.name, n, ours, base, 1.3))
+        rows.append(Row("afmformats", p.name, n, ours, base, TARGET_BINARY))
     return rows
 
 
@@ -131,22 +135,24 @@ def _text_files(real: Path, tmp: Path) -> list[tuple[Path, Callable[[], object]]
         p = write_afmtext(tmp / f"synthetic_{n}.txt", piezo_height=h,
                           deflection=np.random.default_rng(0).normal(0, 1e-2, n), segment=seg,
                           time=np.arange(n) * 1e-4, spring_constant=40.0, deflection_sensitivity=50e-9)
-        files.append((p, _pandas(p, lambda b: b.startswith(b"# units:"), r"\s+")))
+        # the format's own description: whitespace-separated columns named in "# columns:"
+        files.append((p, _pandas(p, sep=r"\s+", comment="#",
+                                 names=["time", "piezo_height", "deflection", "segment"])))
     t = real / "afm_text"
     af = t / "AFM-analysis_afmformats"
     starts = bytes.startswith
-    real_files = (  # path, the header's last line (None: no header), separator, options of _pandas
-        (af / "force-save-2021.06.30-12.04.16.071.txt", None, " ", {"comment": "#"}),
-        (af / "fmt-chiaro-txt_AEBP1_Indentation_002.txt", lambda b: starts(b, b"Time (s)"), "\t",
-         {"normalize": True}),
-        (t / "kejia6002_fdafm" / "180424_fc_mica_loc1.002.txt", lambda b: True, "\t", {}),
-        (af / "fmt-afm-workshop-fd_single_2021-01-15.csv", lambda b: starts(b, b"Extend"), ",", {}),
-        (af / "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt", None, "\t",
-         {"decimal": ","}),
+    real_files = (  # path, the header's last line (None: no header), read_csv options
+        (af / "force-save-2021.06.30-12.04.16.071.txt", None, {"sep": " ", "comment": "#"}),
+        (af / "fmt-chiaro-txt_AEBP1_Indentation_002.txt", lambda b: starts(b, b"Time (s)"),
+         {"sep": "\t", "encoding": "latin-1"}),
+        (t / "kejia6002_fdafm" / "180424_fc_mica_loc1.002.txt", lambda b: True, {"sep": "\t"}),
+        (af / "fmt-afm-workshop-fd_single_2021-01-15.csv", lambda b: starts(b, b"Extend"), {"sep": ","}),
+        (af / "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt", None,
+         {"sep": "\t", "decimal": ","}),
     )
-    for path, header_end, sep, kw in real_files:
+    for path, header_end, kw in real_files:
         if path.exists():
-            files.append((path, _pandas(path, header_end, sep, **kw)))
+            files.append((path, _pandas(path, header_end, **kw)))
     return files
 
 
@@ -159,7 +165,7 @@ def run_bench(real_data: str | Path = DEFAULT_REAL_DATA, repeat: int = 7) -> lis
         for p, base_fn in _text_files(real, Path(tmp)):
             ours, base = _pair(lambda p=p: read_curves(p, group, SESSION), base_fn, repeat)
             n = int(read_curves(p, group, SESSION)["length"].sum())
-            rows.append(Row("text", p.name, n, ours, base, 1.5))
+            rows.append(Row("text", p.name, n, ours, base, text_target(n)))
     return rows
 
 

@@ -61,9 +61,9 @@ BENCHMARKS = {
     ),
     "ingest": (
         "the readers' speed against afmformats and pandas alone",
-        "Each reader against the plain library call on the same files: afmformats.load_data for the "
-        "binary formats (target <= 1.3x), pandas.read_csv of the numeric block for text (<= 1.5x); "
-        "writes bench_ingest.txt.",
+        "Each reader against the plain library call a user would write on the same files: "
+        "afmformats.load_data for the binary formats (target <= 1.2x), pandas.read_csv of the numeric "
+        "block for text (<= 1.3x below 10k points, <= 1.2x above); writes bench_ingest.txt.",
         _ingest_arguments,
         _run_ingest,
     ),

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import os
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -157,6 +158,25 @@ def pick_reader(path: str | os.PathLike[str], head: bytes, group=None) -> Reader
     )
 
 
+#: Files from this size on are hashed in a second thread while they are parsed (hashlib and pandas'
+#: tokenizer both release the GIL); below it a thread costs more than the hash.
+HASH_THREAD_BYTES = 1 << 20
+
+
+def _parse_and_hash(reader: Reader, path: Path, data: bytes, group, session):
+    """(parsed curves, sha256 of ``data``): the bytes read once, hashed while they are parsed."""
+    if len(data) < HASH_THREAD_BYTES:
+        return reader.parse(path, data, group, session=session), hashlib.sha256(data).hexdigest()
+    digest: list[str] = []
+    worker = threading.Thread(target=lambda: digest.append(hashlib.sha256(data).hexdigest()), daemon=True)
+    worker.start()
+    try:
+        raws = reader.parse(path, data, group, session=session)
+    finally:
+        worker.join()
+    return raws, digest[0]
+
+
 def read_curves(
     path: str | os.PathLike[str],
     group=None,
@@ -198,12 +218,12 @@ def read_curves(
     except OSError as exc:
         raise FormatError(f"cannot read the file ({exc.strerror})", path=path) from None
     if data is not None:
-        sha = hashlib.sha256(data).hexdigest()
+        raws, sha = _parse_and_hash(reader, path, data, group, session)
     else:
         from ..core.store import sha256_file
 
         sha = sha256_file(path)
-    raws = reader.parse(path, data, group, session=session)
+        raws = reader.parse(path, data, group, session=session)
     return curves_to_dataset(
         raws, path=path, fmt=reader.name, group=group, session=session, sha256=sha, relpath=relpath
     )

@@ -30,23 +30,29 @@ def normalize_newlines(data: bytes) -> bytes:
 
 
 def check_line_length(data: bytes, path, limit: int = MAX_LINE_BYTES) -> None:
-    """Refuse a text whose longest line exceeds ``limit`` bytes (one vectorised pass).
+    """Refuse a text whose longest line exceeds ``limit`` bytes.
+
+    One ``rfind`` per ``limit`` bytes: from the start of a line, the last line end within the next
+    ``limit`` bytes starts the next look (every line skipped over is shorter than ``limit``); a
+    look that finds none while more than ``limit`` bytes remain is a line too long.
 
     Raises
     ------
     FormatError
         Naming the line and its length.
     """
-    if len(data) <= limit:
-        return
-    ends = np.flatnonzero(np.frombuffer(data, dtype=np.uint8) == 10)
-    bounds = np.concatenate(([-1], ends, [len(data)]))
-    lengths = np.diff(bounds) - 1
-    i = int(np.argmax(lengths))
-    if lengths[i] > limit:
-        raise FormatError(f"line {i + 1} is {int(lengths[i])} bytes long (a text export's lines are under "
-                          f"{limit}): its line ends are lost, or it is not a text file", path=path,
-                          line=i + 1, hint="re-export the file (its rows must be one per line)")
+    n = len(data)
+    pos = 0
+    while n - pos > limit:
+        end = data.rfind(b"\n", pos, pos + limit + 1)
+        if end < 0:
+            line = data.count(b"\n", 0, pos) + 1
+            stop = data.find(b"\n", pos)
+            length = (n if stop < 0 else stop) - pos
+            raise FormatError(f"line {line} is {length} bytes long (a text export's lines are under "
+                              f"{limit}): its line ends are lost, or it is not a text file", path=path,
+                              line=line, hint="re-export the file (its rows must be one per line)")
+        pos = end + 1
 
 
 def split_header(data: bytes, is_table_start) -> tuple[list[str], int, int]:

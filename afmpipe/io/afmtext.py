@@ -268,29 +268,61 @@ def _bad_row(block: bytes, names: list[str], numeric: list[str], first_line: int
     return first_line, "the numeric block cannot be parsed"
 
 
-def _read_block(block: bytes, names: list[str], path, first_line: int) -> dict[str, np.ndarray]:
-    """The numeric block -> one float array per column and segment codes (pandas' C parser).
+#: A numeric block below this many bytes (~10 k rows) has its segment column read as strings and
+#: factorised: pandas' categorical parsing costs a fixed ~0.5 ms that only pays off on large blocks.
+_CATEGORY_BYTES = 400_000
 
-    Numeric dtypes are inferred (cheaper than imposing them), segments parsed as categories; a column
-    that is not numeric, a short row or a long row is then located by line (slow path, errors only).
-    """
-    numeric = [c for c in names if c != "segment"]
+
+def _parse_frame(block: bytes, names: list[str], sep: str) -> pd.DataFrame:
+    """pandas' C parser on the block; ParserWarning as an error (index_col=False): a row with one
+    field too many is an error, never read shifted by one field nor cut."""
+    seg_dtype = {"segment": "category"} if len(block) >= _CATEGORY_BYTES else {"segment": object}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", pd.errors.ParserWarning)
+        return pd.read_csv(io.BytesIO(block), sep=sep, header=None, names=names, comment="#", engine="c",
+                           skip_blank_lines=True, dtype=seg_dtype, index_col=False)
+
+
+_PARSE_ERRORS = (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, pd.errors.ParserWarning,
+                 OverflowError)
+
+
+def _numeric(frame: pd.DataFrame, numeric: list[str]) -> bool:
+    return all(frame[c].dtype.kind in "fiu" for c in numeric)
+
+
+def _frame(block: bytes, names: list[str], numeric: list[str], path, first_line: int) -> pd.DataFrame:
+    """The block as a frame: first with a single space as the separator (what the writer writes;
+    the C parser's fast path), and where that does not fit (tabs, runs of spaces, a bad row) with
+    any whitespace, whose failure is then located by line."""
     try:
-        # index_col=False and ParserWarning as an error: a row with one field too many is an error,
-        # never read shifted by one field nor cut
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", pd.errors.ParserWarning)
-            frame = pd.read_csv(io.BytesIO(block), sep=r"\s+", header=None, names=names, comment="#",
-                                engine="c", skip_blank_lines=True, dtype={"segment": "category"},
-                                index_col=False)
+        frame = _parse_frame(block, names, " ")
+        if _numeric(frame, numeric):
+            return frame
+    except UnicodeDecodeError:
+        pass  # reported by the general pass below
+    except _PARSE_ERRORS:
+        pass
+    try:
+        return _parse_frame(block, names, r"\s+")
     except UnicodeDecodeError as exc:
         line = first_line + block.count(b"\n", 0, exc.start)
         raise FormatError("not UTF-8 text", path=path, line=line, hint="re-export the file as text") from None
-    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, pd.errors.ParserWarning,
-            OverflowError):
+    except _PARSE_ERRORS:
         line, what = _bad_row(block, names, numeric, first_line)
         raise FormatError(what, path=path, line=line,
                           hint="every data row needs one value per name in '# columns:'") from None
+
+
+def _read_block(block: bytes, names: list[str], path, first_line: int) -> dict[str, np.ndarray]:
+    """The numeric block -> one float array per column and segment codes (pandas' C parser).
+
+    Numeric dtypes are inferred (cheaper than imposing them), segments parsed as categories (large
+    blocks) or strings factorised (small ones); a column that is not numeric, a short row or a long
+    row is then located by line (slow path, errors only).
+    """
+    numeric = [c for c in names if c != "segment"]
+    frame = _frame(block, names, numeric, path, first_line)
     if len(frame) == 0:
         raise FormatError("no data rows after the header", path=path, line=first_line,
                           hint="the file is truncated; re-export it")
@@ -301,9 +333,11 @@ def _read_block(block: bytes, names: list[str], path, first_line: int) -> dict[s
             line, what = _bad_row(block, names, numeric, first_line)
             raise FormatError(what, path=path, line=line)
         out[c] = col.to_numpy(dtype=np.float64)
-    # the parser builds the categories itself: cheaper than strings + factorize
-    codes = frame["segment"].cat.codes.to_numpy()
-    words = frame["segment"].cat.categories
+    col = frame["segment"]
+    if isinstance(col.dtype, pd.CategoricalDtype):  # the parser built the categories itself
+        codes, words = col.cat.codes.to_numpy(), col.cat.categories
+    else:
+        codes, words = pd.factorize(col.to_numpy(), use_na_sentinel=True)
     if (codes < 0).any():  # a short row: pandas filled the segment with NaN
         line, what = _bad_row(block, names, numeric, first_line)
         raise FormatError(what, path=path, line=line)
