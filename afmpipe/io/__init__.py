@@ -17,7 +17,6 @@ from __future__ import annotations
 import hashlib
 import importlib
 import os
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -158,23 +157,11 @@ def pick_reader(path: str | os.PathLike[str], head: bytes, group=None) -> Reader
     )
 
 
-#: Files from this size on are hashed in a second thread while they are parsed (hashlib and pandas'
-#: tokenizer both release the GIL); below it a thread costs more than the hash.
-HASH_THREAD_BYTES = 1 << 20
-
-
 def _parse_and_hash(reader: Reader, path: Path, data: bytes, group, session):
-    """(parsed curves, sha256 of ``data``): the bytes read once, hashed while they are parsed."""
-    if len(data) < HASH_THREAD_BYTES:
-        return reader.parse(path, data, group, session=session), hashlib.sha256(data).hexdigest()
-    digest: list[str] = []
-    worker = threading.Thread(target=lambda: digest.append(hashlib.sha256(data).hexdigest()), daemon=True)
-    worker.start()
-    try:
-        raws = reader.parse(path, data, group, session=session)
-    finally:
-        worker.join()
-    return raws, digest[0]
+    """(parsed curves, sha256 of ``data``): the bytes read once, for both. Hashing in a second
+    thread while parsing was tried and made a 200 k-point file 1.6x slower (pandas' tokenizer and
+    the hash contend for the GIL and the cores): the hash costs ~5 % of the parse inline."""
+    return reader.parse(path, data, group, session=session), hashlib.sha256(data).hexdigest()
 
 
 def read_curves(
