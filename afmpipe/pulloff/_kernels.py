@@ -915,3 +915,16 @@ def line_at(vals, ok, at):  # pragma: no cover - compiled
                 acc += (1.0 / cnt + ((j - half) - u0) * lever) * vals[i, j]
         out[i] = acc if cnt > 0 else np.nan
     return out
+
+
+@njit(**_JIT)
+def below_line(y, x, y0, slope, x0):  # pragma: no cover - compiled
+    """Per row, ``y - (y0 + slope (x - x0))``: the samples (or block means) less a straight line per
+    row, in one pass (no chunk-wide temporaries)."""
+    n, m = y.shape
+    out = np.empty((n, m))
+    for i in range(n):
+        a, s, c = y0[i], slope[i], x0[i]
+        for j in range(m):
+            out[i, j] = y[i, j] - (a + s * (x[i, j] - c))
+    return out

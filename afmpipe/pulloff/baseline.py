@@ -50,6 +50,13 @@ class Line(NamedTuple):
     sigma: np.ndarray  # weighted RMS residual
     rsigma: np.ndarray  # 1.4826 x the MAD of the starting line's residuals
 
+    def below(self, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """``y - self.at(x)`` for rows of values ``y`` at rows of ``x`` (compiled, one pass)."""
+        from ._kernels import below_line
+
+        f = np.ascontiguousarray
+        return below_line(y, x, f(self.y0, dtype=float), f(self.slope, dtype=float), f(self.x0, dtype=float))
+
     def at(self, x: np.ndarray) -> np.ndarray:
         """The line's value at ``x`` (one value per row, or a row of values per row)."""
         if np.ndim(x) == 2:

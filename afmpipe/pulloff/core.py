@@ -51,10 +51,10 @@ def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fract
     sig_bw = quiet_block_noise(var_blocks) / np.sqrt(b)  # the white noise of a block mean
     line, k_free, too_few, plain = free_baseline(blk, np.where(np.isfinite(sig_bw), sig_bw, 0.0),
                                                  event_sigma, event_fraction)
-    fr = blk.fmean - line.at(blk.fz)
+    fr = line.below(blk.fmean, blk.fz)
     line, flat = level_only(blk, line, k_free, blk.fz[blk.rows, deepest_block(blk, fr, k_free)[0]])
     nz = noise(blk, line, var_blocks)
-    fr = blk.fmean - line.at(blk.fz)
+    fr = line.below(blk.fmean, blk.fz)
     lev = deepest_level(blk, line, fr, k_free, nz.sigma, nz.var_w, nz.var_lf, method)
     quality[saturated(blk, lev.window)] |= _F["saturated"]
     f_crit = lev.depth
@@ -68,7 +68,7 @@ def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fract
         snr = f_crit / lev.noise
         sig_f = np.sqrt(nz.var_w / blk.bf + nz.var_lf)
     ev = rupture_events(blk, fr, k_free, lev.kf, f_crit, sig_f, event_fraction, event_sigma,
-                        blk.bmean - line.at(blk.zmean))
+                        line.below(blk.bmean, blk.zmean))
     contact_force, touched, touched_app = contact(blk, line, app, nret, nz.var_w, nz.var_lf,
                                                  lev.kf, lev.block_depth, f_crit)
     stuck &= touched_app | (app.n < MIN_APPROACH)  # with an approach, a ramp ending in contact touched
