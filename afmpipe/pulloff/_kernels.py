@@ -77,13 +77,17 @@ def _clip(x, lo, hi):  # pragma: no cover - compiled
 def block_means(yr, zr, bf, nf):  # pragma: no cover - compiled
     """Fine-block means of force (N x nf; a NaN sample makes its block NaN) and the block's height
     (the mean of its first and last sample: z is smooth within a block), and the coarse blocks of
-    ``FINE`` fine ones (their force mean, their height from the first and last fine block)."""
+    ``FINE`` fine ones (their force mean, their height from the first and last fine block). Also
+    whether each fine / coarse block is valid (force and height finite) and whether all are."""
     n = yr.shape[0]
     nb = nf // FINE
     fmean = np.empty((n, nf))
     fz = np.empty((n, nf))
     bmean = np.empty((n, nb))
     zmean = np.empty((n, nb))
+    fvalid = np.empty((n, nf), dtype=np.bool_)
+    bvalid = np.empty((n, nb), dtype=np.bool_)
+    bad = 0
     for i in prange(n):
         for j in range(nf):
             s = 0.0
@@ -92,13 +96,39 @@ def block_means(yr, zr, bf, nf):  # pragma: no cover - compiled
                 s += yr[i, base + k]
             fmean[i, j] = s / bf
             fz[i, j] = 0.5 * (zr[i, base] + zr[i, base + bf - 1])
+            fvalid[i, j] = np.isfinite(fmean[i, j]) and np.isfinite(fz[i, j])
+            if not fvalid[i, j]:
+                bad += 1
         for k in range(nb):
             s = 0.0
             for q in range(FINE):
                 s += fmean[i, k * FINE + q]
             bmean[i, k] = s / FINE
             zmean[i, k] = 0.5 * (fz[i, k * FINE] + fz[i, k * FINE + FINE - 1])
-    return fmean, fz, bmean, zmean
+            bvalid[i, k] = np.isfinite(bmean[i, k]) and np.isfinite(zmean[i, k])
+            if not bvalid[i, k]:
+                bad += 1
+    return fmean, fz, bmean, zmean, fvalid, bvalid, bad == 0
+
+
+@njit(**_JIT)
+def deepest_block(fr, k_free, nf):  # pragma: no cover - compiled
+    """Per curve, the fine block lowest below the baseline (``fr``: the fine-block means less the
+    baseline) among those before the free part (and its first fine block), the whole retract where
+    no part is attached (``k_free`` 0): (kf, its depth below the baseline)."""
+    n = fr.shape[0]
+    kf = np.zeros(n, dtype=np.int64)
+    depth = np.empty(n)
+    for i in range(n):
+        lim = FINE * k_free[i] + 1 if k_free[i] > 0 else nf
+        best, at = np.inf, 0
+        for j in range(min(lim, nf)):
+            v = fr[i, j]
+            if np.isfinite(v) and v < best:
+                best, at = v, j
+        kf[i] = at
+        depth[i] = -fr[i, at]
+    return kf, depth
 
 
 # ------------------------------------------------------------------------------- the window (2-3)

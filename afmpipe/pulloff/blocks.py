@@ -72,10 +72,8 @@ def block_statistics(yr: np.ndarray, zr: np.ndarray, b: int, nb: int) -> Blocks:
     n, lr = yr.shape
     bf = b // FINE
     nf = nb * FINE
-    fmean, fz, bmean, zmean = block_means(yr, zr, bf, nf)
-    fvalid = np.isfinite(fmean) & np.isfinite(fz)
-    bvalid = np.isfinite(bmean) & np.isfinite(zmean)
-    if bvalid.all() and fvalid.all():  # a force map's chunk: no block to mask
+    fmean, fz, bmean, zmean, fvalid, bvalid, all_valid = block_means(yr, zr, bf, nf)
+    if all_valid:  # a force map's chunk: no block to mask
         kend = np.full(n, nb - 1)
         bmean0, zmean0 = bmean, zmean
     else:

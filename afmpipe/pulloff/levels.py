@@ -36,7 +36,6 @@ import numpy as np
 
 from .baseline import Line
 from .blocks import Blocks
-from .settings import FINE
 
 __all__ = ["Window", "Level", "deepest_block", "deepest_level"]
 
@@ -47,10 +46,9 @@ def deepest_block(blk: Blocks, fr: np.ndarray, k_free: np.ndarray):
 
     Returns (kf, its depth below the baseline).
     """
-    lim = np.where(k_free > 0, FINE * k_free + 1, blk.nf)
-    search = np.isfinite(fr) & (blk.fidx < lim[:, None])
-    kf = np.where(search, fr, np.inf).argmin(1)
-    return kf, -fr[blk.rows, kf]
+    from ._kernels import deepest_block as compiled
+
+    return compiled(fr, np.ascontiguousarray(k_free, dtype=np.int64), blk.nf)
 
 
 class Window(NamedTuple):
