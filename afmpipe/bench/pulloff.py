@@ -18,7 +18,9 @@ Two parts, both on curves from :func:`afmpipe.synth.synth_retract_curves` with k
    a straightforward per-curve Python loop (per curve: retract mask, ``argmin``, ``np.polyfit`` of
    the far half after the minimum, baseline minus minimum -- what a user would write first).
 
-Times are the best of ``repeat`` runs (the force-map timings interleaved, best of at least 7).
+Times are the best of ``repeat`` runs (the force-map timings interleaved, best of at least 7);
+the kernels of :mod:`afmpipe.pulloff` are compiled (numba, cached on disk), and the time of the
+process's first call, which loads or compiles them, is reported apart (``t_first_call_s``).
 A benchmark prints a table; it asserts nothing.
 """
 
@@ -67,6 +69,16 @@ def loop_reference(force: np.ndarray, z: np.ndarray, seg: np.ndarray) -> np.ndar
         p = np.polyfit(zz[tail], y[tail], 1)
         out[i] = np.polyval(p, zz[j]) - y[j]
     return out
+
+
+def _first_call() -> float:
+    """Time of this process's first pull-off (10 curves): loading the compiled kernels from numba's
+    on-disk cache, or compiling them where the cache is empty or stale (the first run on a machine);
+    every later call pays neither."""
+    sc = synth_retract_curves(np.full(10, 1e-6), 512, 50.0, rng=np.random.default_rng(0))
+    t = time.perf_counter()
+    pulloff_arrays(sc.force, sc.piezo_height)
+    return time.perf_counter() - t
 
 
 def _shape_args(shape: str, n: int, rng: np.random.Generator) -> dict[str, Any]:
@@ -197,6 +209,7 @@ def run_bench(
     """Run both parts; returns a JSON-able dict (``ratio_to_numpy_pass`` at the top level)."""
     rng = np.random.default_rng(seed)
     methods = tuple(methods or METHODS)
+    t_first = _first_call()
     rows = _accuracy(rng, n_curves, n_samples, snrs, methods, repeat)
     force_map = _force_map(rng, map_curves, map_samples, methods, repeat)
     return {
@@ -207,6 +220,7 @@ def run_bench(
         "accuracy": rows,
         "force_map": force_map,
         "ratio_to_numpy_pass": force_map["ratio_to_numpy_pass"],
+        "t_first_call_s": t_first,
         "machine": {"python": platform.python_version(), "numpy": np.__version__,
                     "processor": platform.machine()},
     }
@@ -240,6 +254,8 @@ def format_table(result: dict[str, Any]) -> str:
     for m, t in fm["t_methods_s"].items():
         lines.append(f"  method '{m}': {1e3 * t:.1f} ms")
     lines += [
+        f"  first call in this process (compiled kernels loaded from numba's cache, or compiled): "
+        f"{1e3 * result['t_first_call_s']:.0f} ms",
         f"  per-curve Python loop (timed on {fm['loop_timed_on']} curves, scaled): "
         f"{1e3 * fm['t_loop_s']:.0f} ms"
         f"  -> default is {fm['speedup_over_loop']:.1f} x faster (ratio {fm['ratio_to_loop']:.3f})",
