@@ -145,3 +145,56 @@ def test_all_nan_is_a_data_error(tmp_path):
     p.write_text(GOOD + "nan nan approach\nnan nan retract\n")
     with pytest.raises(DataError):
         read_curves(p)
+
+
+@pytest.mark.parametrize("n", [200, 12_000])  # segments factorised / parsed as categories
+@pytest.mark.parametrize("edit", ["tabs", "double spaces", "leading and trailing spaces", "CRLF",
+                                  "upper-case words"])
+def test_any_whitespace_reads_like_the_writers_single_spaces(tmp_path, n, edit):
+    """The reader's fast path (a single space, as written) and its fallback (any whitespace) give
+    the same curve."""
+    h, d, seg = _curve(n)
+    path = write_afmtext(tmp_path / "a.txt", piezo_height=h, deflection=d, segment=seg,
+                         time=np.arange(n) * 1e-3, spring_constant=40.0, deflection_sensitivity=50e-9)
+    ref = parse_afmtext(path)[0]
+    head, body = path.read_bytes().split(b"# units:", 1)
+    units, rows = body.split(b"\n", 1)
+    rows = {
+        "tabs": lambda b: b.replace(b" ", b"\t"),
+        "double spaces": lambda b: b.replace(b" ", b"  "),
+        "leading and trailing spaces": lambda b: b.replace(b"\n", b" \n  "),
+        "CRLF": lambda b: b.replace(b"\n", b"\r\n"),
+        "upper-case words": lambda b: b.replace(b"retract", b"RETRACT"),
+    }[edit](rows)
+    other = tmp_path / "b.txt"
+    other.write_bytes(head + b"# units:" + units + b"\n" + rows)
+    got = parse_afmtext(other)[0]
+    for name in ("piezo_height", "deflection", "segment", "time"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+
+
+def test_a_field_that_is_no_number_is_named_after_the_fast_path_fails(tmp_path):
+    h, d, seg = _curve()
+    path = write_afmtext(tmp_path / "a.txt", piezo_height=h, deflection=d, segment=seg)
+    lines = path.read_text().split("\n")
+    first = next(i for i, s in enumerate(lines) if s and not s.startswith("#"))
+    lines[first + 3] = lines[first + 3].replace(" ", " x", 1)
+    path.write_text("\n".join(lines))
+    with pytest.raises(FormatError) as err:
+        parse_afmtext(path)
+    assert err.value.line == first + 4 and "not a number" in err.value.message
+
+
+def test_a_line_longer_than_the_limit_is_named_wherever_it_lies():
+    from afmpipe.io._text import check_line_length
+
+    limit = 100
+    ok_lines = [b"x" * limit] * 50  # every line at the limit: accepted
+    check_line_length(b"\n".join(ok_lines), "f", limit)
+    check_line_length(b"\n".join(ok_lines) + b"\n", "f", limit)
+    for at in (0, 1, 25, 49):
+        lines = list(ok_lines)
+        lines[at] = b"y" * (limit + 1 + at)
+        with pytest.raises(FormatError) as err:
+            check_line_length(b"\n".join(lines), "f", limit)
+        assert err.value.line == at + 1 and f"{limit + 1 + at} bytes" in err.value.message

@@ -1,0 +1,77 @@
+"""The compiled kernels of :mod:`afmpipe.pulloff` against independent NumPy computations.
+
+The pull-off results themselves are checked against truth and real curves in ``test_pulloff.py``
+and ``test_pulloff_real.py``; these tests pin the building blocks whose failure would be subtle:
+the medians (insertion sort, quickselect, the masked median's +inf padding), the end of a short
+least-squares line, and the one pass of block means.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from afmpipe.pulloff import _kernels as K
+from afmpipe.pulloff.rows import line_at
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 16, 31, 32, 126, 127, 500])
+def test_medians_match_numpy(n):
+    rng = np.random.default_rng(n)
+    for trial in range(30):
+        a = rng.integers(0, 4, n).astype(float) if trial % 2 else rng.normal(size=n)  # ties, or none
+        assert K._median_select(a.copy(), n) == np.median(a)
+        assert K._median_sorted(a.copy(), n) == np.median(a)
+    assert np.isnan(K._median_select(np.zeros(3), 0))
+
+
+def test_masked_median_orders_nan_after_the_padding_as_a_sorted_row_does():
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        nb = int(rng.integers(1, 33))
+        a = rng.normal(size=nb)
+        a[rng.random(nb) < 0.1] = np.nan
+        mask = rng.random(nb) < 0.7
+        # the reference: the masked values among +inf pads, sorted (NaN last), middle of the count
+        row = np.sort(np.where(mask, a, np.inf))
+        cnt = int(mask.sum())
+        ref = np.nan if cnt == 0 else 0.5 * (row[(cnt - 1) // 2] + row[cnt // 2])
+        got = K._masked_median(a, mask, np.empty(nb))
+        assert (np.isnan(ref) and np.isnan(got)) or got == ref
+
+
+def test_line_at_is_the_end_of_the_least_squares_line():
+    rng = np.random.default_rng(2)
+    vals = rng.normal(size=(50, 16)).cumsum(1)
+    ok = rng.random((50, 16)) < 0.8
+    ok[0] = False  # no sample: NaN
+    ok[1] = False
+    ok[1, 5] = True  # one sample: its value
+    at = rng.uniform(0, 15, 50)
+    got = line_at(vals, ok, at)
+    assert np.isnan(got[0]) and got[1] == pytest.approx(vals[1, 5])
+    for i in range(2, 50):
+        cols = np.flatnonzero(ok[i])
+        if cols.size >= 2:
+            ref = np.polyval(np.polyfit(cols, vals[i, cols], 1), at[i])
+            assert got[i] == pytest.approx(ref, rel=1e-9, abs=1e-9)
+
+
+def test_block_means_are_the_means_of_the_blocks():
+    rng = np.random.default_rng(3)
+    y = rng.normal(size=(7, 2 * 4 * 8 * 3))
+    z = np.cumsum(rng.uniform(0.5, 1.5, y.shape), axis=1)
+    y[2, 11] = np.nan  # one NaN sample: its fine and coarse block are invalid, the others not
+    fmean, fz, bmean, zmean, fvalid, bvalid, all_valid = K.block_means(y, z, 8, 24)
+    assert fmean == pytest.approx(y.reshape(7, 24, 8).mean(2), nan_ok=True)
+    assert fz == pytest.approx(0.5 * (z[:, 0::8] + z[:, 7::8]))
+    assert bmean == pytest.approx(fmean.reshape(7, 6, 4).mean(2), nan_ok=True)
+    assert zmean == pytest.approx(0.5 * (fz[:, 0::4] + fz[:, 3::4]))
+    assert not all_valid and not fvalid[2, 1] and fvalid.sum() == fvalid.size - 1
+    assert not bvalid[2, 0] and bvalid.sum() == bvalid.size - 1
+
+
+def test_the_kernels_are_cached_on_disk():
+    """The compiled code is reused by the next process (numba's ``cache=True``)."""
+    for name in ("block_means", "free_baseline", "window_level", "line_at", "below_line", "deepest_block"):
+        assert getattr(K, name)._cache.__class__.__name__ != "NullCache", name
