@@ -191,17 +191,12 @@ def _median_sorted(buf, cnt):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
-def _median_select(buf, cnt):  # pragma: no cover - compiled
-    """Median of the first ``cnt`` entries of ``buf`` (reordered in place; NaN if none) by
-    quickselect [Hoare 1961]: the lower middle value, and the upper one as the least value above
-    it (no NaN among them)."""
-    if cnt == 0:
-        return np.nan
-    lo_k = (cnt - 1) // 2
+def _select(buf, cnt, k):  # pragma: no cover - compiled
+    """The ``k``-th smallest of the first ``cnt`` entries of ``buf`` by quickselect [Hoare 1961],
+    reordering them so that those after position ``k`` are not smaller (no NaN among them)."""
     left, right = 0, cnt - 1
     while left < right:
-        mid = (left + right) // 2
-        pivot = buf[mid]
+        pivot = buf[(left + right) // 2]
         i, j = left, right
         while i <= j:
             while buf[i] < pivot:
@@ -212,20 +207,36 @@ def _median_select(buf, cnt):  # pragma: no cover - compiled
                 buf[i], buf[j] = buf[j], buf[i]
                 i += 1
                 j -= 1
-        if lo_k <= j:
+        if k <= j:
             right = j
-        elif lo_k >= i:
+        elif k >= i:
             left = i
         else:
             break
-    vlo = buf[lo_k]
+    return buf[k]
+
+
+@njit(**_JIT)
+def _least_from(buf, start, cnt):  # pragma: no cover - compiled
+    """The least of ``buf[start:cnt]``."""
+    v = np.inf
+    for q in range(start, cnt):
+        if buf[q] < v:
+            v = buf[q]
+    return v
+
+
+@njit(**_JIT)
+def _median_select(buf, cnt):  # pragma: no cover - compiled
+    """Median of the first ``cnt`` entries of ``buf`` (reordered in place; NaN if none): the lower
+    middle value by quickselect and the upper one as the least value after it."""
+    if cnt == 0:
+        return np.nan
+    lo_k = (cnt - 1) // 2
+    vlo = _select(buf, cnt, lo_k)
     if cnt % 2 == 1:
         return vlo
-    vhi = np.inf
-    for q in range(lo_k + 1, cnt):
-        if buf[q] < vhi:
-            vhi = buf[q]
-    return 0.5 * (vlo + vhi)
+    return 0.5 * (vlo + _least_from(buf, lo_k + 1, cnt))
 
 
 @njit(**_JIT)
@@ -609,11 +620,19 @@ def _masked_median(a, mask, buf):  # pragma: no cover - compiled
                 m1 += 1
     if cnt == 0:
         return np.nan
-    _isort(buf, m1)
     npad = nb - cnt
     lo, hi = (cnt - 1) // 2, cnt // 2
-    vlo = buf[lo] if lo < m1 else (np.inf if lo < m1 + npad else np.nan)
-    vhi = buf[hi] if hi < m1 else (np.inf if hi < m1 + npad else np.nan)
+    if lo < m1:
+        vlo = _select(buf, m1, lo)
+        if hi == lo:
+            vhi = vlo
+        elif hi < m1:
+            vhi = _least_from(buf, lo + 1, m1)
+        else:
+            vhi = np.inf if hi < m1 + npad else np.nan
+    else:
+        vlo = np.inf if lo < m1 + npad else np.nan
+        vhi = np.inf if hi < m1 + npad else np.nan
     return 0.5 * (vlo + vhi)
 
 
@@ -958,3 +977,15 @@ def below_line(y, x, y0, slope, x0):  # pragma: no cover - compiled
         for j in range(m):
             out[i, j] = y[i, j] - (a + s * (x[i, j] - c))
     return out
+
+
+@njit(**_JIT)
+def masked_median_rows(a, mask):  # pragma: no cover - compiled
+    """Row medians of ``a`` over ``mask`` (:func:`_masked_median` per row)."""
+    n, m = a.shape
+    out = np.empty(n)
+    buf = np.empty(m)
+    for i in range(n):
+        out[i] = _masked_median(a[i], mask[i], buf)
+    return out
+

@@ -46,19 +46,12 @@ def line_at(vals: np.ndarray, ok: np.ndarray, at: np.ndarray) -> np.ndarray:
     return compiled(np.asarray(vals, dtype=float), np.asarray(ok, dtype=bool), at)
 
 
-def masked_median(a: np.ndarray, mask: np.ndarray, pad: np.ndarray | None = None) -> np.ndarray:
-    """Row medians of ``a`` over ``mask`` (NaN for an empty row); a sort of short rows.
+def masked_median(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Row medians of ``a`` over ``mask`` (NaN for an empty row), as a sort of each row with +inf
+    in the masked-out places would give (compiled: :func:`afmpipe.pulloff._kernels.masked_median_rows`)."""
+    from ._kernels import masked_median_rows
 
-    ``pad`` (0 where masked, +inf elsewhere) may be given when several medians share a mask.
-    """
-    cnt = mask.sum(1)
-    if pad is None:
-        pad = np.where(mask, 0.0, np.inf)
-    s = np.sort(np.where(mask, a, 0.0) + pad, axis=1)
-    rows = np.arange(a.shape[0])
-    lo = s[rows, np.maximum((cnt - 1) // 2, 0)]
-    hi = s[rows, np.maximum(cnt // 2, 0)]
-    return np.where(cnt > 0, 0.5 * (lo + hi), np.nan)
+    return masked_median_rows(np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(mask, dtype=bool))
 
 
 def gather(a: np.ndarray, start: np.ndarray, width: int, limit: np.ndarray | None = None):
