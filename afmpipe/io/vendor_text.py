@@ -101,7 +101,7 @@ def _jpk_tables_in_one_pass(data: bytes, blocks: list[dict]) -> dict[int, np.nda
 
     import pandas as pd
 
-    if not blocks or any(b["rows"][0].count(b"\n") != b["n_lines"] for b in blocks):
+    if not blocks:
         return {}
     widths = [len(b["header"].get("columns", ("", 0))[0].split()) for b in blocks]
     if min(widths) == 0:
@@ -116,7 +116,7 @@ def _jpk_tables_in_one_pass(data: bytes, blocks: list[dict]) -> dict[int, np.nda
             UnicodeDecodeError, OverflowError):
         return {}
     # rows per segment: its lines up to the last non-blank one (blank lines inside -> mismatch -> {})
-    rows = [b["rows"][0].rstrip().count(b"\n") + 1 for b in blocks]
+    rows = [b["n_lines"] + 1 - _trailing_newlines(b["rows"][0]) for b in blocks]
     if sum(rows) != table.shape[0]:
         return {}
     out, start = {}, 0
@@ -124,6 +124,12 @@ def _jpk_tables_in_one_pass(data: bytes, blocks: list[dict]) -> dict[int, np.nda
         out[id(b)] = table[start : start + n]
         start += n
     return out
+
+
+def _trailing_newlines(block: bytes) -> int:
+    """Line ends in the block's trailing whitespace (its rows are its lines up to the last non-blank
+    one: ``block.rstrip().count(b"\n") + 1`` without a second pass over the block)."""
+    return block[len(block.rstrip()):].count(b"\n")
 
 
 _JPK_HEIGHTS = ("height", "measuredHeight", "smoothedMeasuredHeight")
