@@ -29,8 +29,8 @@ def normalize_newlines(data: bytes) -> bytes:
     return data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
 
 
-def check_line_length(data: bytes, path, limit: int = MAX_LINE_BYTES) -> None:
-    """Refuse a text whose longest line exceeds ``limit`` bytes.
+def check_line_length(data: bytes, path, limit: int = MAX_LINE_BYTES, *, cr: bool = False) -> None:
+    """Refuse a text whose longest line exceeds ``limit`` bytes (``cr``: a CR ends a line too).
 
     One ``rfind`` per ``limit`` bytes: from the start of a line, the last line end within the next
     ``limit`` bytes starts the next look (every line skipped over is shorter than ``limit``); a
@@ -45,7 +45,11 @@ def check_line_length(data: bytes, path, limit: int = MAX_LINE_BYTES) -> None:
     pos = 0
     while n - pos > limit:
         end = data.rfind(b"\n", pos, pos + limit + 1)
+        if cr:
+            end = max(end, data.rfind(b"\r", pos, pos + limit + 1))
         if end < 0:
+            if cr:  # name the line as counted with every CR a line end
+                check_line_length(data.replace(b"\r", b"\n"), path, limit)
             line = data.count(b"\n", 0, pos) + 1
             stop = data.find(b"\n", pos)
             length = (n if stop < 0 else stop) - pos

@@ -46,7 +46,7 @@ def _bytes(path, data: bytes | None) -> bytes:
             data = fh.read()
     if b"\x00" in data:
         decode_text(data, path)  # raises a FormatError naming the line
-    check_line_length(data.replace(b"\r", b"\n"), path)  # CR-only files count their CRs as line ends
+    check_line_length(data, path, cr=True)  # CR-only files count their CRs as line ends
     return data
 
 
@@ -635,6 +635,23 @@ def _chiaro_date(date: str, time: str, group, path, line: int) -> tuple[datetime
 
 
 @guard
+def _is_chiaro_columns(line: bytes) -> bool:
+    return line.startswith(b"Time (s)\t")
+
+
+def _chiaro_split(raw: bytes) -> tuple[bytes, bytes]:
+    """(the header with its line ends normalised, through the column row's line end; the raw rows
+    after it). Where no column row is found, the whole text normalised and no rows."""
+    at = raw.find(b"Time (s)\t")
+    while at > 0 and raw[at - 1] not in (10, 13):
+        at = raw.find(b"Time (s)\t", at + 1)
+    if at < 0:
+        return normalize_newlines(raw), b""
+    end = min((i for i in (raw.find(b"\n", at), raw.find(b"\r", at)) if i >= 0), default=len(raw))
+    end += 2 if raw.startswith(b"\r\n", end) else 1
+    return normalize_newlines(raw[:end]), raw[end:]
+
+
 def parse_chiaro(path, data: bytes | None = None, group=None, *, session=None) -> list[RawCurve]:
     """Optics11 Chiaro nanoindenter text export.
 
@@ -645,14 +662,15 @@ def parse_chiaro(path, data: bytes | None = None, group=None, *, session=None) -
     k x cantilever; ``Piezo (nm)`` grows toward the sample (``piezo_height = -piezo``). No segment
     column: approach up to the piezo's maximum, retract after it.
     """
-    data = normalize_newlines(_bytes(path, data))
-    lines, off, first = split_header(data, lambda b: b.startswith(b"Time (s)\t"))
-    if off >= len(data):
+    raw = _bytes(path, data)
+    head, rows = _chiaro_split(raw)
+    lines, off, first = split_header(head, _is_chiaro_columns)
+    if off >= len(head):
         raise FormatError("no 'Time (s)<TAB>Load (uN)...' column row", path=path,
                           hint="is this a Chiaro text export?")
-    nl = data.find(b"\n", off)
-    nl = len(data) if nl < 0 else nl
-    names = [x.strip() for x in data[off:nl].decode("latin-1").split("\t")]
+    nl = head.find(b"\n", off)
+    nl = len(head) if nl < 0 else nl
+    names = [x.strip() for x in head[off:nl].decode("latin-1").split("\t")]
     want = {"time": "Time (s)", "piezo": "Piezo (nm)", "cantilever": "Cantilever (nm)", "load": "Load (uN)"}
     idx = {}
     for key, name in want.items():
@@ -661,7 +679,12 @@ def parse_chiaro(path, data: bytes | None = None, group=None, *, session=None) -
                 continue
             raise FormatError(f"no {name!r} column", path=path, line=first, key="columns")
         idx[key] = names.index(name)
-    arr = numeric_table(data[nl + 1:], sep="\t", ncols=len(names), path=path, first_line=first + 1)
+    try:  # pandas' C parser ends a line at CR, LF or CRLF alike: the rows need no normalising
+        arr = numeric_table(head[nl + 1:] + rows, sep="\t", ncols=len(names), path=path, first_line=first + 1)
+    except FormatError:  # ... but the error's line number is counted on the normalised text
+        norm = normalize_newlines(raw)
+        start = norm.find(b"\n", split_header(norm, _is_chiaro_columns)[1]) + 1
+        arr = numeric_table(norm[start:], sep="\t", ncols=len(names), path=path, first_line=first + 1)
     header: dict[str, tuple[str, int]] = {}
     acquired, warn = None, None
     for ln, line in enumerate(lines, start=1):
