@@ -20,6 +20,7 @@ which is the one place where
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -257,6 +258,12 @@ class _Findings:
         return out
 
 
+@functools.lru_cache(maxsize=64)
+def _force_factor_of(raw_unit: str, k: float, s: float) -> float:
+    """:func:`afmpipe.curves.force_factor` of one curve (cached: a map's curves share their values)."""
+    return float(force_factor(np.array([raw_unit]), np.array([k]), np.array([s]))[0])
+
+
 def _plausible(c: RawCurve, k: float, s: float, path: str, findings: _Findings) -> None:
     """The curve against :mod:`afmpipe.core.plausibility`: raise for an impossible value, note unusual
     ones in ``findings``."""
@@ -284,7 +291,7 @@ def _plausible(c: RawCurve, k: float, s: float, path: str, findings: _Findings) 
     metres = peak * s if c.raw_unit == "V" else peak if c.raw_unit == "m" else math.nan
     if math.isfinite(metres):
         check("deflection_peak", metres, "deflection")
-    factor = float(force_factor(np.array([c.raw_unit]), np.array([k]), np.array([s]))[0])
+    factor = _force_factor_of(c.raw_unit, float(k), float(s))
     if math.isfinite(factor):
         check("force_peak", peak * factor, "deflection")
     if c.time is not None and np.isfinite(c.time).sum() > 1:
