@@ -989,3 +989,62 @@ def masked_median_rows(a, mask):  # pragma: no cover - compiled
         out[i] = _masked_median(a[i], mask[i], buf)
     return out
 
+
+
+@njit(**_JIT)
+def _line_end(v, ok, m, at, half):  # pragma: no cover - compiled
+    """The least-squares line through the valid ``v[:m]`` against the column (counted from
+    ``half``), at column ``at``: the weights ``1/n + (u - u0)(at - u0) / Sxx``; NaN for none."""
+    cnt = su = 0.0
+    for j in range(m):
+        if ok[j]:
+            cnt += 1.0
+            su += j - half
+    u0 = su / cnt
+    sxx = 0.0
+    for j in range(m):
+        if ok[j]:
+            du = (j - half) - u0
+            sxx += du * du
+    lever = ((at - half) - u0) / sxx if sxx > 0 else 0.0
+    acc = 0.0
+    for j in range(m):
+        if ok[j]:
+            acc += (1.0 / cnt + ((j - half) - u0) * lever) * v[j]
+    return acc if cnt > 0 else np.nan
+
+
+@njit(**_JIT)
+def approach_means(y, z, first, n_app, width, m, m_max):  # pragma: no cover - compiled
+    """Per curve, the approach's ends (:func:`afmpipe.pulloff.segments.approach_ends`): the mean
+    force and height of ``width`` samples at its start and at its middle (the far baseline's two
+    points; valid samples only, NaN for none), and the line through its last ``m`` samples at the
+    last one (force and height). Returns N x 6: far y, far z, mid y, mid z, end y, end z."""
+    n, length = y.shape
+    out = np.empty((n, 6))
+    half = 0.5 * (m_max - 1)
+    ty = np.empty(m_max)
+    tz = np.empty(m_max)
+    tok = np.empty(m_max, dtype=np.bool_)
+    for i in range(n):
+        for q in range(2):
+            start = first[i] if q == 0 else first[i] + n_app[i] // 2 - width
+            sy = sz = cnt = 0.0
+            for j in range(width):
+                col = start + j
+                if 0 <= col < length and np.isfinite(y[i, col]) and np.isfinite(z[i, col]):
+                    sy += y[i, col]
+                    sz += z[i, col]
+                    cnt += 1.0
+            out[i, 2 * q] = sy / cnt
+            out[i, 2 * q + 1] = sz / cnt
+        start = first[i] + n_app[i] - m[i]
+        for j in range(m_max):
+            col = start + j
+            inside = 0 <= col < length
+            ty[j] = y[i, col] if inside else 0.0
+            tz[j] = z[i, col] if inside else 0.0
+            tok[j] = inside and j < m[i] and np.isfinite(ty[j]) and np.isfinite(tz[j])
+        out[i, 4] = _line_end(ty, tok, m_max, m[i] - 1.0, half)
+        out[i, 5] = _line_end(tz, tok, m_max, m[i] - 1.0, half)
+    return out

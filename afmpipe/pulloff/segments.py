@@ -13,7 +13,6 @@ from typing import NamedTuple
 import numpy as np
 
 from ..curves import SEGMENTS
-from .rows import gather, line_at
 from .settings import CONTACT_SAMPLES, MIN_APPROACH
 
 __all__ = ["retract_block", "Approach", "approach_ends", "contact_samples"]
@@ -76,19 +75,6 @@ class Approach(NamedTuple):
     end_baseline: np.ndarray  # the far baseline extrapolated to the last sample's height (NaN without)
 
 
-def _block_mean(y: np.ndarray, z: np.ndarray, start: np.ndarray, width: int):
-    """Mean force and height of ``width`` samples from ``start`` per row (NaN where none is valid)."""
-    yv, ok = gather(y, start, width)
-    zv, okz = gather(z, start, width)
-    ok &= okz
-    if ok.all():  # the same sums as below (a row's value never depends on the others)
-        return np.einsum("ij->i", yv) / width, np.einsum("ij->i", zv) / width
-    cnt = ok.sum(1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return (np.einsum("ij->i", np.where(ok, yv, 0.0)) / cnt,
-                np.einsum("ij->i", np.where(ok, zv, 0.0)) / cnt)
-
-
 def _approach_span(seg: np.ndarray, first_retract: np.ndarray | None):
     """(samples, first sample) of each row's approach. Where the approach starts the row and runs up
     to the retract's first sample (no dwell), that sample's index is its length: no pass over the
@@ -128,17 +114,14 @@ def approach_ends(y: np.ndarray, z: np.ndarray, seg: np.ndarray | None, block: i
     if not ok.any():
         return Approach(n_app, nan, nan)
     width = max(2, int(min(block, max(int(n_app[ok].min()) // 8, 2))))
+    from ._kernels import approach_means
+
     m = contact_samples(n_app)
-    m_max = int(m.max())
-    far_y, far_z = _block_mean(y, z, first, width)
-    mid_y, mid_z = _block_mean(y, z, first + n_app // 2 - width, width)
-    # the last m samples (m varies per curve: gather the widest and mask)
-    tail_start = first + n_app - m
-    ty, tok = gather(y, tail_start, m_max)
-    tz, tzok = gather(z, tail_start, m_max)
-    tok &= tzok & (np.arange(m_max)[None, :] < m[:, None])
-    end_y = line_at(ty, tok, m - 1.0)
-    end_z = line_at(tz, tok, m - 1.0)
+    # the block means at the start and the middle, the line through the last m samples at the last
+    ends = approach_means(y, z, np.ascontiguousarray(first, dtype=np.int64),
+                          np.ascontiguousarray(n_app, dtype=np.int64), width,
+                          np.ascontiguousarray(m, dtype=np.int64), int(m.max()))
+    far_y, far_z, mid_y, mid_z, end_y, end_z = ends.T
     with np.errstate(invalid="ignore", divide="ignore"):
         slope = (mid_y - far_y) / (mid_z - far_z)
     slope = np.where(np.isfinite(slope), slope, 0.0)
