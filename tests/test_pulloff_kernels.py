@@ -75,3 +75,20 @@ def test_the_kernels_are_cached_on_disk():
     """The compiled code is reused by the next process (numba's ``cache=True``)."""
     for name in ("block_means", "free_baseline", "window_level", "line_at", "below_line", "deepest_block"):
         assert getattr(K, name)._cache.__class__.__name__ != "NullCache", name
+
+
+def test_chunks_on_threads_give_the_serial_result(monkeypatch):
+    """A chunk's result depends on its rows only: threads change nothing, to the bit."""
+    import afmpipe.pulloff.core as core
+    from afmpipe.pulloff import pulloff_arrays
+    from afmpipe.synth import synth_retract_curves
+
+    rng = np.random.default_rng(4)
+    sc = synth_retract_curves(rng.uniform(0.2e-6, 2e-6, 700), 512, 30.0, rng=rng, kind="multi")
+    monkeypatch.setattr(core, "CHUNK", 128)
+    monkeypatch.setattr(core, "THREADS", 1)
+    serial = pulloff_arrays(sc.force, sc.piezo_height)
+    monkeypatch.setattr(core, "THREADS", 3)
+    threaded = pulloff_arrays(sc.force, sc.piezo_height)
+    for key, val in serial.items():
+        np.testing.assert_array_equal(threaded[key], val, err_msg=key)

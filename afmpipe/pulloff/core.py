@@ -3,6 +3,8 @@ the sections of the algorithm (:func:`_core`, in the order of the package docstr
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from ..curves import QUALITY_FLAGS
@@ -24,6 +26,7 @@ from .settings import (
     MIN_BLOCKS,
     MIN_SIGNIFICANCE,
     NO_ADHESION_SNR,
+    THREADS,
 )
 
 __all__ = ["pulloff_arrays", "RESULT_KEYS"]
@@ -98,6 +101,17 @@ def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fract
     }
 
 
+def _map_chunks(fn, starts: range) -> list:
+    """``fn`` over the chunks' first rows, on up to :data:`~afmpipe.pulloff.settings.THREADS` threads
+    (the compiled kernels and most NumPy steps release the GIL; a chunk's result depends on its
+    rows only, so the order of work changes nothing)."""
+    workers = min(THREADS, len(starts))
+    if workers <= 1:
+        return [fn(i) for i in starts]
+    with ThreadPoolExecutor(workers, thread_name_prefix="pulloff") as pool:
+        return list(pool.map(fn, starts))
+
+
 def _retracts(y: np.ndarray, z: np.ndarray, seg: np.ndarray | None):
     """(yr, zr, nret, first): the retracts, contact -> free, and their first samples; every sample is
     retract without ``seg``."""
@@ -165,11 +179,12 @@ def pulloff_arrays(
     if not ok.all():
         yr, zr = yr[sel], zr[sel]
     app_sel, nret_sel = Approach(*(a[sel] for a in app)), nret[sel]
-    parts = []
-    for i in range(0, yr.shape[0], CHUNK):  # chunks: the work arrays stay in the CPU cache
+    def chunk(i: int) -> dict[str, np.ndarray]:  # chunks: the work arrays stay in the CPU cache
         rows = slice(i, i + CHUNK)
-        parts.append(_core(yr[rows], zr[rows], b, nb, Approach(*(a[rows] for a in app_sel)), nret_sel[rows],
-                           method, event_fraction, event_sigma))
+        return _core(yr[rows], zr[rows], b, nb, Approach(*(a[rows] for a in app_sel)), nret_sel[rows],
+                     method, event_fraction, event_sigma)
+
+    parts = _map_chunks(chunk, range(0, yr.shape[0], CHUNK))
     for key in parts[0]:
         val = np.concatenate([p[key] for p in parts])
         if key == "quality":
