@@ -2,7 +2,7 @@
 
 The pull-off results themselves are checked against truth and real curves in ``test_pulloff.py``
 and ``test_pulloff_real.py``; these tests pin the building blocks whose failure would be subtle:
-the medians (insertion sort, quickselect, the masked median's +inf padding), the end of a short
+the medians (quickselect, the masked median's +inf padding), the end of a short
 least-squares line, and the one pass of block means.
 """
 
@@ -21,7 +21,6 @@ def test_medians_match_numpy(n):
     for trial in range(30):
         a = rng.integers(0, 4, n).astype(float) if trial % 2 else rng.normal(size=n)  # ties, or none
         assert K._median_select(a.copy(), n) == np.median(a)
-        assert K._median_sorted(a.copy(), n) == np.median(a)
     assert np.isnan(K._median_select(np.zeros(3), 0))
 
 

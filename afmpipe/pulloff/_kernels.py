@@ -169,28 +169,6 @@ def _ringing_mean(yd, width):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
-def _isort(buf, cnt):  # pragma: no cover - compiled
-    """Sort the first ``cnt`` entries of ``buf`` in place (insertion sort: the arrays are short;
-    no NaN among them)."""
-    for a in range(1, cnt):
-        v = buf[a]
-        b = a - 1
-        while b >= 0 and buf[b] > v:
-            buf[b + 1] = buf[b]
-            b -= 1
-        buf[b + 1] = v
-
-
-@njit(**_JIT)
-def _median_sorted(buf, cnt):  # pragma: no cover - compiled
-    """Median of the first ``cnt`` entries of ``buf`` (sorted in place; NaN if none)."""
-    if cnt == 0:
-        return np.nan
-    _isort(buf, cnt)
-    return 0.5 * (buf[(cnt - 1) // 2] + buf[cnt // 2])
-
-
-@njit(**_JIT)
 def _select(buf, cnt, k):  # pragma: no cover - compiled
     """The ``k``-th smallest of the first ``cnt`` entries of ``buf`` by quickselect [Hoare 1961],
     reordering them so that those after position ``k`` are not smaller (no NaN among them)."""

@@ -1,15 +1,15 @@
 """Row-wise operations on (curve x sample) arrays: one curve a row, every function a loop over rows.
 
 These are the array kernels of the pull-off sections: sums, weighted lines, medians, gathers and run
-lengths per row, written with NumPy over whole chunks of curves (and expressible as plain per-row
-loops for a compiled version). Masked entries are excluded by weights or by ``+inf`` padding.
+lengths per row, over whole chunks of curves; ``line_at`` and ``masked_median`` call their compiled
+per-row loops in :mod:`._kernels`. Masked entries are excluded by weights or by ``+inf`` padding.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rowsum", "wls", "line_at", "masked_median", "gather", "rle_count", "longest_run", "run_around"]
+__all__ = ["rowsum", "wls", "line_at", "masked_median", "gather", "longest_run"]
 
 
 def rowsum(a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
@@ -95,14 +95,6 @@ def _gather_by_index(a: np.ndarray, start: np.ndarray, width: int, limit: np.nda
     return vals, ok
 
 
-def rle_count(cond: np.ndarray) -> np.ndarray:
-    """Number of runs of True along axis 1."""
-    if cond.shape[1] == 0:
-        return np.zeros(cond.shape[0], dtype=np.int64)
-    starts = cond[:, 1:] & ~cond[:, :-1]
-    return starts.sum(1) + cond[:, 0]
-
-
 def longest_run(cond: np.ndarray) -> np.ndarray:
     """Length of the longest run of True along axis 1 (0 for none)."""
     if cond.shape[1] == 0:
@@ -110,19 +102,3 @@ def longest_run(cond: np.ndarray) -> np.ndarray:
     c = np.cumsum(cond, axis=1)
     reset = np.maximum.accumulate(np.where(cond, 0, c), axis=1)
     return (c - reset).max(1)
-
-
-def run_around(cond: np.ndarray, at: np.ndarray):
-    """The run of True that holds column ``at`` of each row: (first, last) columns, inclusive.
-
-    Where ``cond`` is False at ``at`` the run is ``at`` alone.
-    """
-    n, m = cond.shape
-    cols = np.arange(m)[None, :]
-    left = np.maximum.accumulate(np.where(cond, -1, cols), axis=1)  # last False at or before j
-    right = np.minimum.accumulate(np.where(cond, m, cols)[:, ::-1], axis=1)[:, ::-1]  # first False >= j
-    rows = np.arange(n)
-    inside = cond[rows, at]
-    first = np.where(inside, left[rows, at] + 1, at)
-    last = np.where(inside, right[rows, at] - 1, at)
-    return first, last
