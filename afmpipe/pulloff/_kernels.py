@@ -1,4 +1,4 @@
-"""The compiled kernels of the pull-off: one loop per curve over its samples, parallel across curves.
+"""The compiled kernels of the pull-off: one loop per curve over its samples.
 
 Each kernel is the one copy of its step of the algorithm (the sections of :mod:`afmpipe.pulloff`):
 the NumPy modules call them on whole chunks of curves and keep the steps that work on a few dozen
@@ -16,7 +16,9 @@ module imports numba (0.3-0.5 s), so it is imported only when a pull-off is comp
 * :func:`line_at` -- the end of a short least-squares line (the contact tests).
 
 ``error_model="numpy"``: a division by zero gives inf or NaN, as in the NumPy steps, where the
-result is then masked.
+result is then masked. ``nogil``: the chunks of a force map run on threads
+(:func:`afmpipe.pulloff.core._map_chunks`); a kernel itself is serial (``prange`` inside a kernel
+ran 2-4x slower than serial on a shared 2-core machine whose cores were busy).
 
 References
 ----------
@@ -30,7 +32,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .settings import (
     BELOW_DATA_SIGMA,
@@ -55,10 +57,6 @@ from .settings import (
 __all__ = ["block_means", "window_level", "WINDOW_RESULTS"]
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
-#: Threads across curves (``prange``) in the kernels that loop over curves. Off: on a machine whose
-#: cores are busy (a shared 2-core box) the threads wait on each other and a parallel kernel ran
-#: 2-4x slower than the serial one; a force map is one chunk after another in any case.
-_PARALLEL = False
 _SQRT6, _SQRT_2_PI = math.sqrt(6.0), math.sqrt(2.0 / math.pi)  # mean |N(0, 6)| = sqrt(6) sqrt(2/pi)
 
 
@@ -73,7 +71,7 @@ def _clip(x, lo, hi):  # pragma: no cover - compiled
 
 
 # ------------------------------------------------------------------------------------------ blocks
-@njit(parallel=_PARALLEL, **_JIT)
+@njit(**_JIT)
 def block_means(yr, zr, bf, nf):  # pragma: no cover - compiled
     """Fine-block means of force (N x nf; a NaN sample makes its block NaN) and the block's height
     (the mean of its first and last sample: z is smooth within a block), and the coarse blocks of
@@ -88,7 +86,7 @@ def block_means(yr, zr, bf, nf):  # pragma: no cover - compiled
     fvalid = np.empty((n, nf), dtype=np.bool_)
     bvalid = np.empty((n, nb), dtype=np.bool_)
     bad = 0
-    for i in prange(n):
+    for i in range(n):
         for j in range(nf):
             s = 0.0
             base = j * bf
@@ -472,7 +470,7 @@ def _local_fit(yd, ok, width, first, last, sharp, sigma_w, sm):  # pragma: no co
 WINDOW_RESULTS = ("depth", "z", "var", "sharp", "z_jump", "noise")
 
 
-@njit(parallel=_PARALLEL, **_JIT)
+@njit(**_JIT)
 def window_level(yr, zr, kend, b, bf, kf, y0, slope, x0, sigma, var_w, var_lf, depth0,
                  fit):  # pragma: no cover - compiled
     """The deepest attached level of each curve, at full resolution (:mod:`afmpipe.pulloff.levels`).
@@ -871,7 +869,7 @@ def _far_half_line(zmean0, bmean0, bvalid, plain, k_free, n_free, sig_bw, fk, bk
         line[:] = line_far
 
 
-@njit(parallel=_PARALLEL, **_JIT)
+@njit(**_JIT)
 def free_baseline(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma,
                   event_fraction):  # pragma: no cover - compiled
     """The free part and its baseline, per curve (the steps are in

@@ -18,9 +18,9 @@ Sections, in order (:func:`deepest_level` runs them):
 
 Method ``"min"`` takes the deepest raw sample of the window up to the region's end instead.
 
-Sections 2-5 run per curve in one compiled loop over the window's samples
-(:func:`afmpipe.pulloff._kernels.window_level`, parallel across curves); section 1 works on the
-fine-block means of the whole chunk.
+Section 1 is a compiled loop over each curve's fine-block means
+(:func:`afmpipe.pulloff._kernels.deepest_block`), sections 2-5 one over the window's samples
+(:func:`afmpipe.pulloff._kernels.window_level`).
 
 References
 ----------
