@@ -341,7 +341,7 @@ def write_figures(out: Path = OUT) -> list[Path]:
                 continue
             row, curves, res = _evaluate(case, Path(tmp))
             i = case.index
-            seg = curve_values(curves, "segment", i)
+            seg = curve_values(curves, "segment", i)  # either sample layout (padded or ragged)
             ret = seg == SEGMENTS["retract"]
             z = curve_values(curves, "piezo_height", i)[ret]
             f = curve_values(curves, "force", i)[ret]

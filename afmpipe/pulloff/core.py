@@ -3,6 +3,8 @@ the sections of the algorithm (:func:`_core`, in the order of the package docstr
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from ..curves import QUALITY_FLAGS
@@ -24,6 +26,7 @@ from .settings import (
     MIN_BLOCKS,
     MIN_SIGNIFICANCE,
     NO_ADHESION_SNR,
+    THREADS,
 )
 
 __all__ = ["pulloff_arrays", "RESULT_KEYS"]
@@ -51,10 +54,10 @@ def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fract
     sig_bw = quiet_block_noise(var_blocks) / np.sqrt(b)  # the white noise of a block mean
     line, k_free, too_few, plain = free_baseline(blk, np.where(np.isfinite(sig_bw), sig_bw, 0.0),
                                                  event_sigma, event_fraction)
-    fr = blk.fmean - line.at(blk.fz)
+    fr = line.below(blk.fmean, blk.fz)
     line, flat = level_only(blk, line, k_free, blk.fz[blk.rows, deepest_block(blk, fr, k_free)[0]])
     nz = noise(blk, line, var_blocks)
-    fr = blk.fmean - line.at(blk.fz)
+    fr = line.below(blk.fmean, blk.fz)
     lev = deepest_level(blk, line, fr, k_free, nz.sigma, nz.var_w, nz.var_lf, method)
     quality[saturated(blk, lev.window)] |= _F["saturated"]
     f_crit = lev.depth
@@ -68,7 +71,7 @@ def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fract
         snr = f_crit / lev.noise
         sig_f = np.sqrt(nz.var_w / blk.bf + nz.var_lf)
     ev = rupture_events(blk, fr, k_free, lev.kf, f_crit, sig_f, event_fraction, event_sigma,
-                        blk.bmean - line.at(blk.zmean))
+                        line.below(blk.bmean, blk.zmean))
     contact_force, touched, touched_app = contact(blk, line, app, nret, nz.var_w, nz.var_lf,
                                                  lev.kf, lev.block_depth, f_crit)
     stuck &= touched_app | (app.n < MIN_APPROACH)  # with an approach, a ramp ending in contact touched
@@ -96,6 +99,17 @@ def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fract
         "contact_force": contact_force,
         "quality": quality,
     }
+
+
+def _map_chunks(fn, starts: range) -> list:
+    """``fn`` over the chunks' first rows, on up to :data:`~afmpipe.pulloff.settings.THREADS` threads
+    (the compiled kernels and most NumPy steps release the GIL; a chunk's result depends on its
+    rows only, so the order of work changes nothing)."""
+    workers = min(THREADS, len(starts))
+    if workers <= 1:
+        return [fn(i) for i in starts]
+    with ThreadPoolExecutor(workers, thread_name_prefix="pulloff") as pool:
+        return list(pool.map(fn, starts))
 
 
 def _retracts(y: np.ndarray, z: np.ndarray, seg: np.ndarray | None):
@@ -165,11 +179,12 @@ def pulloff_arrays(
     if not ok.all():
         yr, zr = yr[sel], zr[sel]
     app_sel, nret_sel = Approach(*(a[sel] for a in app)), nret[sel]
-    parts = []
-    for i in range(0, yr.shape[0], CHUNK):  # chunks: the work arrays stay in the CPU cache
+    def chunk(i: int) -> dict[str, np.ndarray]:  # chunks: the work arrays stay in the CPU cache
         rows = slice(i, i + CHUNK)
-        parts.append(_core(yr[rows], zr[rows], b, nb, Approach(*(a[rows] for a in app_sel)), nret_sel[rows],
-                           method, event_fraction, event_sigma))
+        return _core(yr[rows], zr[rows], b, nb, Approach(*(a[rows] for a in app_sel)), nret_sel[rows],
+                     method, event_fraction, event_sigma)
+
+    parts = _map_chunks(chunk, range(0, yr.shape[0], CHUNK))
     for key in parts[0]:
         val = np.concatenate([p[key] for p in parts])
         if key == "quality":

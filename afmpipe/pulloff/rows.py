@@ -1,15 +1,15 @@
 """Row-wise operations on (curve x sample) arrays: one curve a row, every function a loop over rows.
 
 These are the array kernels of the pull-off sections: sums, weighted lines, medians, gathers and run
-lengths per row, written with NumPy over whole chunks of curves (and expressible as plain per-row
-loops for a compiled version). Masked entries are excluded by weights or by ``+inf`` padding.
+lengths per row, over whole chunks of curves; ``line_at`` and ``masked_median`` call their compiled
+per-row loops in :mod:`._kernels`. Masked entries are excluded by weights or by ``+inf`` padding.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rowsum", "wls", "line_at", "masked_median", "gather", "rle_count", "longest_run", "run_around"]
+__all__ = ["rowsum", "wls", "line_at", "masked_median", "gather", "longest_run"]
 
 
 def rowsum(a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
@@ -37,37 +37,21 @@ def wls(x: np.ndarray, y: np.ndarray, w: np.ndarray):
 
 def line_at(vals: np.ndarray, ok: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Value at column ``at`` of the least-squares line through each row's valid samples (against the
-    column index): the end of a short run of samples, with the noise of a fit instead of one sample.
+    column index): the end of a short run of samples, with the noise of a fit instead of one sample
+    (compiled: :func:`afmpipe.pulloff._kernels.line_at`; a row's result never depends on the others)."""
+    from ._kernels import line_at as compiled
 
-    The value is a weighted sum of the samples, the weights ``1/n + (u - u0)(at - u0) / Sxx`` of
-    the row's own design (every row alike: the result of a row never depends on the others)."""
-    n, m = vals.shape
-    at = np.broadcast_to(np.asarray(at, dtype=float), (n,)) - 0.5 * (m - 1)
-    u = np.arange(m, dtype=float) - 0.5 * (m - 1)  # columns about the middle
-    okf = ok.astype(float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cnt = rowsum(okf)
-        u0 = np.einsum("ij,j->i", okf, u) / cnt
-        du = u[None, :] - u0[:, None]
-        sxx = rowsum(okf * du, du)
-        lever = np.where(sxx > 0, (at - u0) / sxx, 0.0)
-        w = okf * (1.0 / cnt[:, None] + du * lever[:, None])
-        return np.where(cnt > 0, rowsum(w, np.where(ok, vals, 0.0)), np.nan)
+    n = vals.shape[0]
+    at = np.ascontiguousarray(np.broadcast_to(np.asarray(at, dtype=float), (n,)))
+    return compiled(np.asarray(vals, dtype=float), np.asarray(ok, dtype=bool), at)
 
 
-def masked_median(a: np.ndarray, mask: np.ndarray, pad: np.ndarray | None = None) -> np.ndarray:
-    """Row medians of ``a`` over ``mask`` (NaN for an empty row); a sort of short rows.
+def masked_median(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Row medians of ``a`` over ``mask`` (NaN for an empty row), as a sort of each row with +inf
+    in the masked-out places would give (compiled: :func:`afmpipe.pulloff._kernels.masked_median_rows`)."""
+    from ._kernels import masked_median_rows
 
-    ``pad`` (0 where masked, +inf elsewhere) may be given when several medians share a mask.
-    """
-    cnt = mask.sum(1)
-    if pad is None:
-        pad = np.where(mask, 0.0, np.inf)
-    s = np.sort(np.where(mask, a, 0.0) + pad, axis=1)
-    rows = np.arange(a.shape[0])
-    lo = s[rows, np.maximum((cnt - 1) // 2, 0)]
-    hi = s[rows, np.maximum(cnt // 2, 0)]
-    return np.where(cnt > 0, 0.5 * (lo + hi), np.nan)
+    return masked_median_rows(np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(mask, dtype=bool))
 
 
 def gather(a: np.ndarray, start: np.ndarray, width: int, limit: np.ndarray | None = None):
@@ -111,14 +95,6 @@ def _gather_by_index(a: np.ndarray, start: np.ndarray, width: int, limit: np.nda
     return vals, ok
 
 
-def rle_count(cond: np.ndarray) -> np.ndarray:
-    """Number of runs of True along axis 1."""
-    if cond.shape[1] == 0:
-        return np.zeros(cond.shape[0], dtype=np.int64)
-    starts = cond[:, 1:] & ~cond[:, :-1]
-    return starts.sum(1) + cond[:, 0]
-
-
 def longest_run(cond: np.ndarray) -> np.ndarray:
     """Length of the longest run of True along axis 1 (0 for none)."""
     if cond.shape[1] == 0:
@@ -126,19 +102,3 @@ def longest_run(cond: np.ndarray) -> np.ndarray:
     c = np.cumsum(cond, axis=1)
     reset = np.maximum.accumulate(np.where(cond, 0, c), axis=1)
     return (c - reset).max(1)
-
-
-def run_around(cond: np.ndarray, at: np.ndarray):
-    """The run of True that holds column ``at`` of each row: (first, last) columns, inclusive.
-
-    Where ``cond`` is False at ``at`` the run is ``at`` alone.
-    """
-    n, m = cond.shape
-    cols = np.arange(m)[None, :]
-    left = np.maximum.accumulate(np.where(cond, -1, cols), axis=1)  # last False at or before j
-    right = np.minimum.accumulate(np.where(cond, m, cols)[:, ::-1], axis=1)[:, ::-1]  # first False >= j
-    rows = np.arange(n)
-    inside = cond[rows, at]
-    first = np.where(inside, left[rows, at] + 1, at)
-    last = np.where(inside, right[rows, at] - 1, at)
-    return first, last
