@@ -20,6 +20,8 @@ _API = {
     "fit": "afmpipe.pipeline",
     "report": "afmpipe.pipeline",
     "run": "afmpipe.pipeline",
+    # the study: its sessions side by side, the Kelvin test across them
+    "open_study": "afmpipe.study",
     # the Dataset-level steps (they never open the store)
     "read_manifest": "afmpipe.manifest",
     "read_session": "afmpipe.session",
@@ -39,11 +41,17 @@ _API = {
     "AfmpipeError": "afmpipe.core.errors",
 }
 
-__all__ = ["__version__", *_API]
+#: Modules that are also verbs: ``afmpipe.curves(store)`` (every session's curves, the module holds the
+#: curve schema) and ``afmpipe.study(store)`` (the Kelvin test across sessions).
+_CALLABLE_MODULES = ("curves", "study")
+
+__all__ = ["__version__", *_CALLABLE_MODULES, *_API]
 
 
 def __getattr__(name: str):
     """Import a public name from its module on first use."""
+    if name in _CALLABLE_MODULES:
+        return import_module(f"afmpipe.{name}")
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module 'afmpipe' has no attribute {name!r}")

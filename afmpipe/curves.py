@@ -32,6 +32,8 @@ After alignment (:mod:`afmpipe.align`): ``rh`` [percent], ``temperature`` [K], `
 
 from __future__ import annotations
 
+import sys
+import types
 from collections.abc import Iterator
 from types import MappingProxyType
 
@@ -301,3 +303,16 @@ def as_padded(ds: xr.Dataset, idx=None) -> xr.Dataset:
 
 #: CF attributes of the count variable of the ragged layout.
 _LENGTH_ATTRS = {"long_name": "number of samples of the curve", "sample_dimension": "sample"}
+
+
+class _CurvesModule(types.ModuleType):
+    """This module, callable: ``afmpipe.curves(store)`` is :func:`afmpipe.study.curves` (every session's
+    curves with a ``session`` coordinate), while ``afmpipe.curves`` stays the home of the curve schema."""
+
+    def __call__(self, store, sessions=None) -> xr.Dataset:
+        from .study import curves
+
+        return curves(store, sessions)
+
+
+sys.modules[__name__].__class__ = _CurvesModule

@@ -17,6 +17,9 @@ table          rows
                sha256
 =============  ======================================================================================
 
+Every table's first column is ``session``: :func:`export` writes one session of the store, or all of
+them one below the other (the default for a store of several sessions).
+
 SI units throughout (RH in percent, temperature in degC), named in each column's header. The XLSX
 needs ``openpyxl`` (``pip install afmpipe[export]``).
 """
@@ -209,15 +212,34 @@ def export(
     *,
     csv: str | os.PathLike[str] | None = None,
     xlsx: str | os.PathLike[str] | None = None,
+    session: str | None = None,
 ) -> dict[str, Any]:
     """Read the store's quasi-static groups and write their tables as CSV files and/or a workbook.
 
-    Returns ``{"csv": [paths], "xlsx": path}`` for what was written.
-    """
-    from .core.store import GROUPS, read_groups
+    Parameters
+    ----------
+    store
+        The store.
+    csv, xlsx
+        The folder for the CSV files, the workbook.
+    session
+        The session to export (default: every session of the store, one below the other).
 
-    groups = read_groups(store, [GROUPS[g] for g in ("curves", "rh_log", "rh_law", "rejected")])
-    tables = export_tables(groups)
+    Returns
+    -------
+    dict
+        ``{"csv": [paths], "xlsx": path}`` for what was written.
+    """
+    from .core.store import GROUPS, read_groups, resolve_session
+    from .study import session_names
+
+    names = [resolve_session(store, session)[0]] if session is not None else session_names(store)
+    parts = ("curves", "rh_log", "rh_law", "rejected")
+    per_session = [(name, export_tables(read_groups(store, [GROUPS[g] for g in parts], session=name)))
+                   for name in names]
+    tables = {t: pd.concat([tab[t].assign(session=name)[["session", *tab[t].columns]]
+                            for name, tab in per_session], ignore_index=True)
+              for t in TABLES} if per_session else {t: pd.DataFrame() for t in TABLES}
     out: dict[str, Any] = {}
     if csv is not None:
         out["csv"] = write_csv(tables, csv)

@@ -39,12 +39,18 @@ from .core.errors import AfmpipeError, StoreError
 from .core.store import (
     DEFAULT_STORE,
     GROUPS,
+    PROVENANCE_KEYS,
+    SESSIONS_GROUP,
+    check_session_name,
     check_writable,
+    group_paths,
+    migration_moves,
     parse_provenance,
     provenance,
     read_group,
+    resolve_session,
+    session_groups,
     store_lock,
-    write_group,
     write_groups,
 )
 from .curves import QUALITY_FLAGS, as_ragged, select_curves
@@ -73,6 +79,9 @@ __all__ = [
     "step_record",
     "stored_force_curves",
     "store_groups",
+    "SessionExistsError",
+    "check_same_session",
+    "session_index_row",
     "extract_pulloff_chunked",
     "default_report_dir",
     "DEFAULT_STORE",
@@ -157,6 +166,9 @@ def _session(session: str | Path | Session) -> Session:
 def _encode_curves(ds: xr.Dataset) -> xr.Dataset:
     """Compression and chunking of the force curves (the ragged sample axis) for the store."""
     ds = as_ragged(ds).copy()
+    # curves taken over from the store carry the provenance of the run that read them: this write's
+    # provenance (inputs, parameters, time) is the one that holds for the group written now
+    ds.attrs = {k: v for k, v in ds.attrs.items() if k not in PROVENANCE_KEYS}
     n_sample = ds.sizes.get("sample", 0)
     for var in ds.data_vars.values():
         if var.dims == ("sample",) and n_sample:
@@ -165,10 +177,78 @@ def _encode_curves(ds: xr.Dataset) -> xr.Dataset:
     return ds
 
 
-def stored_force_curves(store: str | Path) -> tuple[xr.Dataset | None, str | None]:
-    """The store's ``force_curves`` and the settings fingerprint they were read with, for reuse.
+def _stored_part(store: Path, prefix: str, part: str) -> xr.Dataset | None:
+    """One part of a stored session (None when absent)."""
+    path = f"{prefix}/{part}"
+    return read_group(store, path) if path in group_paths(store) else None
 
-    Returns ``(None, None)`` when there is no store, no such group, or the group predates fingerprints.
+
+def _row_from(name: str, parameters: Mapping[str, Any] | None, law: xr.Dataset | None = None,
+              curves: xr.Dataset | None = None) -> Callable[[Mapping[str, xr.Dataset]], dict[str, Any]]:
+    """The index row of a write: from the parts written, else the stored ``law``/``curves`` given."""
+    def row(parts: Mapping[str, xr.Dataset]) -> dict[str, Any]:
+        return session_index_row(name, parameters, parts.get("curves", curves), parts.get("rh_law", law),
+                                 provenance()["written_utc"])
+    return row
+
+
+class SessionExistsError(StoreError):
+    """The store already holds a session of this name, read from other inputs."""
+
+    kind = "session-exists"
+
+
+def _stored_prefix(store: Path, name: str) -> str | None:
+    """The group holding session ``name``'s parts in the store, or None when it holds no such session."""
+    if not store.exists() or check_writable(store).kind not in ("store", "legacy"):
+        return None
+    try:
+        return resolve_session(store, name)[1]
+    except StoreError as exc:
+        if exc.key == "--session" or "holds no" in exc.message:
+            return None
+        raise
+
+
+def check_same_session(store: str | Path, name: str, inputs: Mapping[str, str], *,
+                       replace: bool = False) -> None:
+    """Refuse a run that would replace a stored session of the same name read from other inputs.
+
+    A run of a stored session may add files (only their curves are added) or leave some out (their
+    curves leave the session); a stored file whose sha256 differs under the same name, or a run that
+    shares no file with the stored session, means other data under the same name: refused unless
+    ``replace``.
+
+    Raises
+    ------
+    SessionExistsError
+        Naming the session, a file that differs, and ``--replace``.
+    """
+    store = Path(store)
+    prefix = _stored_prefix(store, name)
+    if prefix is None or replace:
+        return
+    from .core.store import group_attrs
+
+    stored = parse_provenance(group_attrs(store, f"{prefix}/force_curves"))["inputs_sha256"] or {}
+    differ = sorted(f for f, sha in stored.items() if f in inputs and inputs[f] != sha)
+    disjoint = bool(stored) and not set(stored.values()) & set(inputs.values())
+    if differ or disjoint:
+        why = (f"{len(differ)} file(s) differ, e.g. {differ[0]}" if differ
+               else "none of its files is among this run's")
+        raise SessionExistsError(
+            f"the store already holds session {name!r} from other inputs ({why}); nothing was written",
+            path=store, key="--replace",
+            hint=f"give --replace to replace session {name!r} (other sessions are kept), or give this "
+                 "session another [session] name in session.toml")
+
+
+def stored_force_curves(store: str | Path,
+                        session: str | None = None) -> tuple[xr.Dataset | None, str | None]:
+    """A stored session's ``force_curves`` and the settings fingerprint they were read with, for reuse.
+
+    Returns ``(None, None)`` when there is no store, no such session or group, or the group predates
+    fingerprints.
 
     Raises
     ------
@@ -176,21 +256,25 @@ def stored_force_curves(store: str | Path) -> tuple[xr.Dataset | None, str | Non
         If the store exists but cannot be read.
     """
     store = Path(store)
+    prefix = _stored_prefix(store, session) if session is not None else None
+    if session is not None and prefix is None:
+        return None, None
     if not store.exists():
         return None, None
     try:
-        reuse = read_group(store, GROUPS["force_curves"])
+        reuse = read_group(store, f"{prefix}/force_curves" if prefix else GROUPS["force_curves"])
     except StoreError as exc:
-        if "no group" in exc.message:
+        if "no group" in exc.message or "holds no" in exc.message:
             return None, None
         raise
     fingerprint = reuse.attrs.get("ingest_settings")
     return (as_ragged(reuse), fingerprint) if fingerprint is not None else (None, None)
 
 
-def store_groups(result: IngestResult) -> dict[str, xr.Dataset]:
+def store_groups(result: IngestResult, session: str | None = None) -> dict[str, xr.Dataset]:
     """The ingest's store groups (force curves compressed, the rejected files, the run's warnings),
-    ready for ``write_groups``."""
+    keyed by their paths in ``session`` (:func:`~afmpipe.core.store.session_groups`; default: the
+    session the curves name), ready for ``write_groups``."""
     rejected = result.rejected
     if rejected.sizes.get("rejected", 0) == 0:
         rejected = xr.Dataset({"file": ("rejected", np.array([], dtype=str)),
@@ -198,25 +282,148 @@ def store_groups(result: IngestResult) -> dict[str, xr.Dataset]:
                                "reason": ("rejected", np.array([], dtype=str))})
     rejected = rejected.copy()
     rejected.attrs["n_rejected"] = result.n_rejected
+    paths = session_groups(session if session is not None else result.curves.attrs.get("session", "session"))
     return {
-        GROUPS["force_curves"]: _encode_curves(result.curves),
-        GROUPS["rh_log"]: result.rh_log,
-        GROUPS["rejected"]: rejected,
-        GROUPS["warnings"]: result.warnings.to_dataset(),
+        paths["force_curves"]: _encode_curves(result.curves),
+        paths["rh_log"]: result.rh_log,
+        paths["rejected"]: rejected,
+        paths["warnings"]: result.warnings.to_dataset(),
     }
 
 
+# ------------------------------------------------------------------------------- the study's index
+#: The columns of the study's ``sessions`` index: name -> (session parameter, units, long name).
+_INDEX = {
+    "probe_material": ("probe_material", None, "probe material"),
+    "probe_diameter": ("probe_diameter_m", "m", "probe (particle) diameter"),
+    "sample_material": ("sample_material", None, "sample material"),
+    "roughness_rms": ("roughness_rms_m", "m", "sample RMS roughness R_q"),
+    "temperature": ("temperature_K", "K", "session temperature (manifest)"),
+    "liquid": ("liquid", None, "condensing liquid"),
+}
 
+
+def session_index_row(name: str, parameters: Mapping[str, Any] | None, curves: xr.Dataset | None,
+                      law: xr.Dataset | None, written_utc: str) -> dict[str, Any]:
+    """One row of the study's ``sessions`` index (``/quasi_static/sessions``).
+
+    Parameters
+    ----------
+    name
+        The session.
+    parameters
+        The session's parameters (:meth:`~afmpipe.manifest.Session.parameters`, or as recorded).
+    curves, law
+        Its ``curves`` and ``rh_law`` groups (None where absent).
+    written_utc
+        When the session was written.
+    """
+    params = parameters or {}
+    row: dict[str, Any] = {"session": name}
+    for col, (key, _, _) in _INDEX.items():
+        value = params.get(key)
+        row[col] = (str(value) if value is not None else "") if _INDEX[col][1] is None else \
+            (float(value) if value is not None else np.nan)
+    row["n_curves"] = int(curves.sizes.get("curve", 0)) if curves is not None else 0
+    row["n_usable"] = int(curves["usable"].values.sum()) if curves is not None and "usable" in curves else 0
+    for key in ("rh_c_fit", "rh_c_ci_low", "rh_c_ci_high", "rh_c_kelvin"):
+        row[key] = float(law[key].values) if law is not None and key in law else np.nan
+    row["model"] = str(law.attrs.get("model", "")) if law is not None else ""
+    row["written_utc"] = written_utc
+    return row
+
+
+def _index_dataset(rows: list[dict[str, Any]]) -> xr.Dataset:
+    """The ``sessions`` index from its rows (sorted by session name), units in attrs."""
+    rows = sorted(rows, key=lambda r: r["session"])
+    names = [str(r["session"]) for r in rows]
+    ds = xr.Dataset(coords={"session": ("session", np.array(names, dtype=object))})
+    units = {**{c: u for c, (_, u, _) in _INDEX.items()}, "rh_c_fit": "percent", "rh_c_ci_low": "percent",
+             "rh_c_ci_high": "percent", "rh_c_kelvin": "percent"}
+    for col in [k for k in (rows[0] if rows else {}) if k != "session"]:
+        values = [r.get(col) for r in rows]
+        if isinstance(values[0], str):
+            values = np.array([str(v) for v in values], dtype=object)
+        ds[col] = ("session", np.array(values))
+        if units.get(col):
+            ds[col].attrs["units"] = units[col]
+    ds.attrs["long_name"] = "the sessions of the study, one row each"
+    ds.attrs["parameters"] = ds.attrs["inputs_sha256"] = "{}"  # each session's own are in its groups
+    return ds
+
+
+def _index_rows(store: Path) -> list[dict[str, Any]]:
+    """The rows of the stored ``sessions`` index (none when absent)."""
+    if not store.exists() or SESSIONS_GROUP not in group_paths(store):
+        return []
+    ds = read_group(store, SESSIONS_GROUP)
+    rows = []
+    for i, name in enumerate(ds["session"].values.astype(str)):
+        row: dict[str, Any] = {"session": name}
+        for col in ds.data_vars:
+            v = ds[col].values[i]
+            row[col] = v.item() if hasattr(v, "item") else v
+            if isinstance(row[col], bytes):
+                row[col] = row[col].decode()
+        rows.append(row)
+    return rows
+
+
+def _legacy_row(store: Path, moves: Mapping[str, str]) -> dict[str, Any] | None:
+    """The index row of an old one-session layout being migrated (from its stored groups)."""
+    if not moves:
+        return None
+    name = next(iter(moves.values())).split("/")[2]
+    curves = read_group(store, GROUPS["curves"]) if GROUPS["curves"] in moves else None
+    law = read_group(store, GROUPS["rh_law"]) if GROUPS["rh_law"] in moves else None
+    attrs = curves.attrs if curves is not None else {}
+    return session_index_row(name, parse_provenance(attrs)["parameters"], curves, law,
+                             str(attrs.get("written_utc", "")))
+
+
+def _write_session(store: Path, name: str, parts: Mapping[str, xr.Dataset], *,
+                   parameters: Mapping[str, Any] | None, inputs: Mapping[str, str] | None,
+                   row: Callable[[Mapping[str, xr.Dataset | None]], dict[str, Any]] | None = None,
+                   remove_parts: tuple[str, ...] = (), replace: bool = False,
+                   overwrite: bool = False) -> None:
+    """Write parts of one session (short name -> Dataset) and its row of the study's index, in one
+    atomic write; an old one-session layout is moved under its session's name by the same write, and
+    no other session is touched. ``replace`` drops the session's stored parts first."""
+    paths = session_groups(name)
+    prefix = paths["curves"].rsplit("/", 1)[0]
+    writable = store.exists() and check_writable(store, overwrite=overwrite).writable
+    moves = migration_moves(store) if writable else {}
+    rows = {r["session"]: r for r in _index_rows(store)} if writable else {}
+    legacy = _legacy_row(store, moves)
+    if legacy is not None:
+        rows[legacy["session"]] = legacy
+    remove = tuple(paths[p] for p in remove_parts)
+    if replace:  # the session's stored parts go, whichever layout holds them
+        gone = [a for a, b in moves.items() if b.startswith(prefix + "/")]
+        moves = {a: b for a, b in moves.items() if a not in gone}
+        remove = (prefix, *gone)
+    groups = {paths[part]: ds for part, ds in parts.items()}
+    if row is not None:
+        rows[name] = row(parts)
+    if rows:
+        groups[SESSIONS_GROUP] = _index_dataset(list(rows.values()))
+    write_groups(store, groups, parameters=parameters, inputs=inputs, remove=remove, moves=moves,
+                 overwrite=overwrite)
 
 
 def _read_for_store(sess: Session, store: Path, *, strict: bool, on_reject, progress,
-                    overwrite: bool = False) -> IngestResult:
-    """:func:`read_session`, taking over the curves of files already in the store (under its lock);
-    the store is checked first (a foreign file is never read as one)."""
+                    overwrite: bool = False, replace: bool = False) -> IngestResult:
+    """:func:`read_session`, taking over the curves of files already in the store's session (under its
+    lock); the store is checked first (a foreign file is never read as one), and a stored session of
+    the same name from other inputs refused (:func:`check_same_session`) before anything is written."""
+    check_session_name(sess.name)
     status = check_writable(store, overwrite=overwrite)
-    reuse, fingerprint = stored_force_curves(store) if status.writable else (None, None)
+    reuse, fingerprint = stored_force_curves(store, sess.name) if status.writable and not replace \
+        else (None, None)
     result = read_session(sess, strict=strict, reuse=reuse, reuse_fingerprint=fingerprint,
                           on_reject=on_reject, progress=progress)
+    if status.writable:
+        check_same_session(store, sess.name, result.inputs, replace=replace)
     if status.version == 1:  # unmarked, or marked but its padded curves still carried over
         result.warnings.add("the store was written by an older afmpipe (schema 1: padded force curves); this "
                             "write upgrades it", store.name)
@@ -231,13 +438,15 @@ def ingest(
     on_reject: Callable[[AfmpipeError | str], None] | None = None,
     progress: bool | None = None,
     overwrite: bool = False,
+    replace: bool = False,
 ) -> IngestResult:
     """Read a session and write its curves, RH log, rejected files and warnings to the store, atomically.
 
-    Writes ``force_curves`` (compressed), ``rh_log``, ``rejected`` and ``warnings`` (:data:`GROUPS`).
-    Files already in the store's ``force_curves`` (same sha256, same manifest settings) are reused, not
-    re-read, so adding files to a session adds only their curves. Provenance: the session's parameters
-    and every input's sha256.
+    Writes the session's ``force_curves`` (compressed), ``rh_log``, ``rejected`` and ``warnings``
+    (:func:`~afmpipe.core.store.session_groups`, the session's name from its manifest) and its row of
+    the study's index; other sessions are not touched. Files already in the store's session (same
+    sha256, same manifest settings) are reused, not re-read, so adding files to a session adds only
+    their curves. Provenance: the session's parameters and every input's sha256.
 
     Parameters
     ----------
@@ -253,6 +462,8 @@ def ingest(
         Progress bar (default: when stderr is a terminal).
     overwrite
         Write over a file at ``store`` that is not an afmpipe store (a backup of it is kept).
+    replace
+        Replace a stored session of the same name read from other inputs (else refused).
 
     Returns
     -------
@@ -264,17 +475,25 @@ def ingest(
         If the manifest is missing or malformed, or a glob matches no file (before any file is read).
     StoreLockedError
         If another writer holds the store (raised before any file is read).
+    SessionExistsError
+        If the store holds a session of this name from other inputs (nothing is written).
     StoreError
-        If the file at ``store`` is not an afmpipe store (before any file is read), or the store
-        cannot be read or written.
+        If the session name cannot name a group, the file at ``store`` is not an afmpipe store (before
+        any file is read), or the store cannot be read or written.
     """
     sess = _session(session)
     store = Path(store)
+    check_session_name(sess.name)
     with store_lock(store):
         result = _read_for_store(sess, store, strict=strict, on_reject=on_reject, progress=progress,
-                                 overwrite=overwrite)
-        write_groups(store, store_groups(result), parameters=step_record(sess.parameters()),
-                     inputs=result.inputs, overwrite=overwrite)
+                                 overwrite=overwrite, replace=replace)
+        parts = store_groups(result, sess.name)
+        written = provenance()["written_utc"]
+        _write_session(store, sess.name, {k.rsplit("/", 1)[-1]: v for k, v in parts.items()},
+                       parameters=step_record(sess.parameters()), inputs=result.inputs,
+                       row=lambda p: session_index_row(sess.name, sess.parameters(), result.curves, None,
+                                                       written),
+                       replace=replace, overwrite=overwrite)
     return result
 
 
@@ -399,13 +618,14 @@ def extract(
     event_sigma: float = DEFAULT_EVENT_SIGMA,
     scheduler: str | Any | None = None,
     exclude_flags: tuple[str, ...] | None = None,
+    session: str | None = None,
 ) -> ExtractResult:
-    """Read the store's force curves, extract every pull-off force, write the ``curves`` group.
+    """Read a session's force curves, extract every pull-off force, write its ``curves`` group.
 
     Parameters
     ----------
     store
-        Store file holding ``/quasi_static/force_curves`` (:func:`ingest`).
+        Store file holding the session's ``force_curves`` (:func:`ingest`).
     method
         Pull-off method (:data:`afmpipe.pulloff.METHODS`).
     min_snr
@@ -417,6 +637,8 @@ def extract(
     exclude_flags
         Quality bits that keep a curve out of the humidity fit (``usable``); None: the session's
         policy as the store recorded it, else :data:`afmpipe.quality.DEFAULT_EXCLUDE_FLAGS`.
+    session
+        The store's session (default: its only one).
 
     Returns
     -------
@@ -430,7 +652,8 @@ def extract(
     store = Path(store)
     with store_lock(store):  # read-modify-write: no other writer in between
         check_writable(store)
-        fc = as_ragged(read_group(store, GROUPS["force_curves"]))
+        name, prefix = resolve_session(store, session)
+        fc = as_ragged(read_group(store, f"{prefix}/force_curves"))
         curves = _pulloff(fc, scheduler, method=method, min_snr=min_snr, event_fraction=event_fraction,
                           event_sigma=event_sigma)
         if "session" in fc.attrs:
@@ -439,7 +662,9 @@ def extract(
         policy = _recorded_policy(prov["parameters"]).replace(exclude_flags=exclude_flags)
         curves = apply_policy(curves, policy)
         params = step_record(prov["parameters"], **_pulloff_settings(curves))
-        write_group(store, GROUPS["curves"], curves, parameters=params, inputs=prov["inputs_sha256"] or {})
+        law = _stored_part(store, prefix, "rh_law")
+        _write_session(store, name, {"curves": curves}, parameters=params, inputs=prov["inputs_sha256"] or {},
+                       row=_row_from(name, prov["parameters"], law))
     return ExtractResult(curves=curves, store=store, parameters=params)
 
 
@@ -483,6 +708,7 @@ def fit(
     session: str | Path | Session | None = None,
     write: bool = True,
     exclude_flags: tuple[str, ...] | None = None,
+    name: str | None = None,
     **fit_options: Any,
 ) -> FitResult:
     """Fit the humidity law to the store's ``curves`` and write ``rh_law``.
@@ -504,6 +730,9 @@ def fit(
         Write the result to the store (with provenance).
     exclude_flags
         Quality bits that keep a curve out of the fit (None: see above).
+    name
+        The store's session to fit (default: ``session``'s name when given and stored, else the store's
+        only session).
     **fit_options
         Keyword arguments of :func:`~afmpipe.humidity.fit_rh_law`; None means "not given".
 
@@ -520,13 +749,16 @@ def fit(
     with store_lock(store) if write else nullcontext():
         if write:
             check_writable(store)
-        curves = read_group(store, GROUPS["curves"])
+        sess = _session(session) if session is not None else None
+        if name is None and sess is not None and _stored_prefix(store, sess.name) is not None:
+            name = sess.name
+        name, prefix = resolve_session(store, name)
+        curves = read_group(store, f"{prefix}/curves")
         prov = parse_provenance(curves.attrs)
         params: dict[str, Any] = fit_kwargs_from_parameters(prov["parameters"])
         source = "store parameters" if params else "none"
         policy = _recorded_policy(prov["parameters"], curves)
-        if session is not None:
-            sess = _session(session)
+        if sess is not None:
             params.update(fit_kwargs_from_session(sess))
             source, policy = "session manifest", sess.quality
         given = _given(fit_options)
@@ -537,11 +769,12 @@ def fit(
         record = step_record(**params, include_transitions=policy.include_transitions,
                              quality_policy=policy.to_json(), session_values_from=source)
         if write:
-            groups = {GROUPS["rh_law"]: _law_group(law, record)}
+            parts = {"rh_law": _law_group(law, record)}
             marked = apply_policy(curves, policy)
             if _verdict_changed(curves, marked):
-                groups[GROUPS["curves"]] = marked
-            write_groups(store, groups, inputs=prov["inputs_sha256"] or {})
+                parts["curves"] = marked
+            _write_session(store, name, parts, parameters=None, inputs=prov["inputs_sha256"] or {},
+                           row=_row_from(name, prov["parameters"], curves=curves))
     return FitResult(law=law, store=store, parameters=record, written=write)
 
 
@@ -562,14 +795,16 @@ def default_report_dir(store: str | Path) -> Path:
     return Path(store).resolve().parent / "report"
 
 
-def _write_report(store: Path, out_dir: str | Path | None, title: str | None, **options: Any) -> ReportResult:
-    from .core.store import GROUPS, read_groups
+def _write_report(store: Path, out_dir: str | Path | None, title: str | None, session: str | None = None,
+                  **options: Any) -> ReportResult:
+    from .core.store import read_groups
     from .reporting import render_report
 
     out = Path(out_dir) if out_dir is not None else default_report_dir(store)
-    groups = read_groups(store, GROUPS.values())
-    html = render_report(groups, out, title=title or f"afmpipe report: {store.name}", source=str(store),
-                         **options)
+    name, _ = resolve_session(store, session)
+    groups = read_groups(store, GROUPS.values(), session=name)
+    html = render_report(groups, out, title=title or f"afmpipe report: {name} ({store.name})",
+                         source=f"{store} session {name}", **options)
     return ReportResult(html=Path(html), out_dir=out)
 
 
@@ -578,9 +813,10 @@ def report(
     out_dir: str | Path | None = None,
     *,
     title: str | None = None,
+    session: str | None = None,
     **options: Any,
 ) -> ReportResult:
-    """Write the report of the store's quasi-static groups: ``report.html``, its PNGs, ``summary.json``.
+    """Write the report of one session of the store: ``report.html``, its PNGs, ``summary.json``.
 
     Parameters
     ----------
@@ -589,7 +825,9 @@ def report(
     out_dir
         Report folder (default: ``report/`` beside the store).
     title
-        Report title (default: "afmpipe report: " and the store's file name).
+        Report title (default: "afmpipe report: ", the session and the store's file name).
+    session
+        The session (default: the store's only one; :func:`afmpipe.study.study` reports them all).
     **options
         Passed to :func:`afmpipe.reporting.render_report` (``n_examples``, ``max_rows``).
 
@@ -597,7 +835,7 @@ def report(
     -------
     ReportResult
     """
-    return _write_report(Path(store), out_dir, title, **options)
+    return _write_report(Path(store), out_dir, title, session, **options)
 
 
 # -------------------------------------------------------------------------------------------- run
@@ -661,8 +899,14 @@ def run(
     on_reject: Callable[[AfmpipeError | str], None] | None = None,
     progress: bool | None = None,
     overwrite: bool = False,
+    replace: bool = False,
 ) -> RunResult:
-    """Run every quasi-static step on a session and write the store once, atomically.
+    """Run every quasi-static step on a session and write its groups once, atomically.
+
+    The session's groups go under ``/quasi_static/<name>/`` (the name from its manifest), with its row
+    of the study's ``sessions`` index; other sessions and the impact sweeps are not touched. A stored
+    session of the same name from other inputs is refused unless ``replace``
+    (:func:`check_same_session`); one that only gains files is updated.
 
     Parameters
     ----------
@@ -692,6 +936,8 @@ def run(
         Progress bars (default: when stderr is a terminal).
     overwrite
         Write over a file at ``store`` that is not an afmpipe store (a backup of it is kept).
+    replace
+        Replace a stored session of the same name read from other inputs.
 
     Returns
     -------
@@ -704,11 +950,14 @@ def run(
     StoreLockedError
         If another process is writing the store: raised at once, before any work (nothing is
         written).
+    SessionExistsError
+        If the store holds a session of this name from other inputs (nothing is written).
     StoreError
-        If the file at ``store`` is not an afmpipe store, or the report folder is a file: raised
-        before any work (nothing is written).
+        If the session's name cannot name a group, the file at ``store`` is not an afmpipe store, or
+        the report folder is a file: raised before any work (nothing is written).
     """
     sess = _session(session)
+    check_session_name(sess.name)
     store = Path(store)
     pulloff = {"method": method, "min_snr": min_snr, "event_fraction": event_fraction,
                "event_sigma": event_sigma}
@@ -718,9 +967,9 @@ def run(
     with store_lock(store):
         result = _run_locked(sess, store, pulloff=pulloff, strict=strict, scheduler=scheduler,
                              fit_options=fit_options, exclude_flags=exclude_flags, on_reject=on_reject,
-                             progress=progress, overwrite=overwrite)
+                             progress=progress, overwrite=overwrite, replace=replace)
     if report:
-        result.report = _write_report(store, report_dir, f"afmpipe report: {sess.name}").html
+        result.report = _write_report(store, report_dir, f"afmpipe report: {sess.name}", sess.name).html
     return result
 
 
@@ -736,17 +985,17 @@ def _check_report_dir(out: Path) -> None:
 
 
 def _run_locked(sess: Session, store: Path, *, pulloff, strict, scheduler, fit_options, exclude_flags,
-                on_reject, progress, overwrite) -> RunResult:
+                on_reject, progress, overwrite, replace) -> RunResult:
     """The steps of :func:`run` under the store's lock: compute every group, write them once."""
     read = _read_for_store(sess, store, strict=strict, on_reject=on_reject, progress=progress,
-                           overwrite=overwrite)
+                           overwrite=overwrite, replace=replace)
     fit_kwargs = {**fit_kwargs_from_session(sess), **_given(fit_options)}
     policy = sess.quality.replace(exclude_flags=exclude_flags,
                                   include_transitions=fit_kwargs.pop("include_transitions", None))
     curves = apply_policy(_pulloff(read.curves, scheduler, **pulloff), policy)
     curves.attrs["session"] = sess.name
-    groups = store_groups(read)
-    groups[GROUPS["curves"]] = curves
+    parts = {k.rsplit("/", 1)[-1]: v for k, v in store_groups(read, sess.name).items()}
+    parts["curves"] = curves
 
     fit_kwargs["include_transitions"] = policy.include_transitions
     law, law_error = None, None
@@ -755,14 +1004,16 @@ def _run_locked(sess: Session, store: Path, *, pulloff, strict, scheduler, fit_o
         law = fit_rh_law(curves, **fit_kwargs, exclude_flags=policy.exclude_flags, exclude=policy.exclude)
     except (AfmpipeError, ValueError) as exc:
         law_error = str(exc)
-        remove = (GROUPS["rh_law"],)  # a stale fit of other data must not stay beside these curves
+        remove = ("rh_law",)  # a stale fit of other data must not stay beside these curves
     if law is not None:
-        groups[GROUPS["rh_law"]] = _law_group(law, step_record(**fit_kwargs, quality_policy=policy.to_json(),
-                                                               session_values_from="session manifest"))
+        parts["rh_law"] = _law_group(law, step_record(**fit_kwargs, quality_policy=policy.to_json(),
+                                                      session_values_from="session manifest"))
     else:
         read.warnings.add(f"the humidity law was not fitted: {law_error}")
-        groups[GROUPS["warnings"]] = read.warnings.to_dataset()
+        parts["warnings"] = read.warnings.to_dataset()
     # the record `afmpipe extract` gives the curves (rh_law keeps the one `afmpipe fit` gives it)
     params = step_record(sess.parameters(), **_pulloff_settings(curves))
-    write_groups(store, groups, parameters=params, inputs=read.inputs, remove=remove, overwrite=overwrite)
+    _write_session(store, sess.name, parts, parameters=params, inputs=read.inputs,
+                   row=_row_from(sess.name, sess.parameters()), remove_parts=remove, replace=replace,
+                   overwrite=overwrite)
     return RunResult(ingest=read, curves=curves, law=law, law_error=law_error, store=store)

@@ -29,7 +29,8 @@ def parse_curve_spec(spec: str) -> tuple[str, int | None]:
     return spec, None
 
 
-def plot_curve(store: str | os.PathLike[str], file: str, index: int | None = None) -> Figure:
+def plot_curve(store: str | os.PathLike[str], file: str, index: int | None = None, *,
+               session: str | None = None) -> Figure:
     """One curve of the store, large: retract and approach (baseline-corrected), the baseline, the
     detachment point and the deepest attached level, its numbers in the title.
 
@@ -45,6 +46,8 @@ def plot_curve(store: str | os.PathLike[str], file: str, index: int | None = Non
         names one file.
     index
         The curve's index in its file (``index_in_file``); may be left out when the file holds one.
+    session
+        The store's session (default: its only one).
 
     Raises
     ------
@@ -56,20 +59,21 @@ def plot_curve(store: str | os.PathLike[str], file: str, index: int | None = Non
     import xarray as xr
 
     from .core.errors import StoreError
-    from .core.store import GROUPS, read_group
+    from .core.store import GROUPS, read_group, resolve_group
     from .curves import select_curves
     from .reporting.curvedata import curve_table, find_curve
     from .reporting.figures import figure_curve
 
     path = Path(store)
-    curves = read_group(path, GROUPS["curves"])
+    curves = read_group(path, GROUPS["curves"], session)
     try:
-        law = read_group(path, GROUPS["rh_law"])
+        law = read_group(path, GROUPS["rh_law"], session)
     except StoreError:
         law = None
     i = find_curve(curve_table(curves, law), file, index)
     try:  # only the one curve of the (large) raw group is read
-        with xr.open_dataset(path, group=GROUPS["force_curves"], engine="netcdf4") as fc:
+        with xr.open_dataset(path, group=resolve_group(path, GROUPS["force_curves"], session),
+                             engine="netcdf4") as fc:
             one = select_curves(fc, [i]).load()
     except (OSError, KeyError, ValueError) as exc:
         raise StoreError(f"no group {GROUPS['force_curves']}: {exc}", path=path) from exc

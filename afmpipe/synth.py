@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timedelta
 from pathlib import Path
@@ -68,6 +69,8 @@ __all__ = [
     "Truth",
     "SessionSpec",
     "generate_session",
+    "generate_study",
+    "STUDY_SESSIONS",
     "CurveTruth",
     "CurveArrays",
     "forward_curve",
@@ -1031,3 +1034,39 @@ def generate_session(out_dir: str | Path, spec: SessionSpec | None = None, **ove
     truth = Truth(parameters=params, rh_c_kelvin=rh_c, f_sat=f_sat, curves=records, out_dir=str(out))
     _write_truth(out, truth)
     return truth
+
+
+#: A small synthetic study with known truth: session name -> :class:`SessionSpec` fields. Three
+#: roughnesses, two temperatures, three probe diameters, and one session whose RH program stops below
+#: its Kelvin critical RH (no data above it), each small enough for a test.
+STUDY_SESSIONS: dict[str, dict[str, Any]] = {
+    "glass-2nm-20C": {"seed": 21, "roughness": 2.0e-9, "diameter": 15.52e-6},
+    "glass-3nm-30C": {"seed": 22, "roughness": 3.0e-9, "diameter": 10.0e-6, "temperature": 303.15},
+    "glass-4.5nm-20C": {"seed": 23, "roughness": 4.5e-9, "diameter": 20.0e-6},
+    "glass-3nm-dry": {"seed": 24, "roughness": 2.98e-9, "diameter": 15.52e-6,
+                      "setpoints": (2.0, 10.0, 20.0, 30.0, 40.0, 50.0, 55.0, 60.0)},
+}
+
+
+def generate_study(out_dir: str | Path, sessions: Mapping[str, Mapping[str, Any]] | None = None,
+                   **common: Any) -> dict[str, Truth]:
+    """Write one session folder per name, ``OUT_DIR/<name>/`` (:func:`generate_session`).
+
+    Parameters
+    ----------
+    out_dir
+        The study folder (created).
+    sessions
+        Session name -> :class:`SessionSpec` fields of that session (default :data:`STUDY_SESSIONS`).
+    **common
+        Fields given to every session (a session's own override them), e.g. ``n_curves=60``.
+
+    Returns
+    -------
+    dict
+        Session name -> its :class:`Truth`.
+    """
+    out = Path(out_dir)
+    specs = STUDY_SESSIONS if sessions is None else sessions
+    return {name: generate_session(out / name, **{**common, **dict(spec), "name": name})
+            for name, spec in specs.items()}

@@ -62,7 +62,8 @@ def test_xlsx_workbook_has_one_sheet_per_table(store, tmp_path, capsys):
     book = openpyxl.load_workbook(out, read_only=True)
     assert book.sheetnames == list(TABLES)
     header = [c.value for c in next(book["curves"].iter_rows(max_row=1))]
-    assert header[:4] == ["file", "index_in_file", "acquired_utc", "rh_percent"] and "why_not_used" in header
+    assert header[:5] == ["session", "file", "index_in_file", "acquired_utc", "rh_percent"]
+    assert "why_not_used" in header
     sheets = pd.read_excel(out, sheet_name=None)
     csv = pd.read_csv(tmp_path / "c" / "curves.csv")
     np.testing.assert_allclose(sheets["curves"]["f_crit_N"], csv["f_crit_N"], rtol=1e-12, equal_nan=True)

@@ -11,7 +11,7 @@ import pytest
 import afmpipe
 from afmpipe.cli import EXIT_ERROR, EXIT_REJECTED, main
 from afmpipe.core.errors import AfmpipeError
-from afmpipe.core.store import GROUPS, read_group
+from afmpipe.core.store import GROUPS, read_group, resolve_group
 from afmpipe.curves import QUALITY_FLAGS
 from afmpipe.io.afmtext import write_afmtext
 from afmpipe.pipeline import ingest
@@ -97,7 +97,7 @@ def test_store_groups_reuse_and_determinism(tmp_path, monkeypatch):
     assert log.rh.attrs["units"] == "percent" and log.sizes["time"] == 180
     assert "c00.txt" in fc.attrs["inputs_sha256"] and "probe_diameter_m" in fc.attrs["parameters"]
     with netCDF4.Dataset(store) as nc:
-        assert nc[GROUPS["force_curves"]]["force"].filters()["zlib"]
+        assert nc[resolve_group(store, GROUPS["force_curves"])]["force"].filters()["zlib"]
 
     # same inputs twice -> the same values; nothing re-read
     import afmpipe.session as ingest_mod

@@ -8,7 +8,16 @@ import pytest
 import xarray as xr
 
 from afmpipe.cli import main
-from afmpipe.core.store import GROUPS, impact_group, list_groups, open_store, write_group
+from afmpipe.core.store import (
+    GROUPS,
+    SESSIONS_GROUP,
+    impact_group,
+    list_groups,
+    open_store,
+    session_groups,
+    write_group,
+)
+from afmpipe.manifest import read_manifest
 from afmpipe.pipeline import _file_chunks, extract_pulloff_chunked, run
 from afmpipe.pulloff import extract_pulloff
 
@@ -18,6 +27,11 @@ def session(fit_session):
     return fit_session.path, fit_session.truth
 
 
+def _paths(root):
+    """The session's group paths in the store (its name from the manifest)."""
+    return session_groups(read_manifest(root).name)
+
+
 def test_run_writes_every_group_and_recovers_truth(session, tmp_path):
     root, truth = session
     store = tmp_path / "s.nc"
@@ -25,9 +39,11 @@ def test_run_writes_every_group_and_recovers_truth(session, tmp_path):
     # the generator's water is the paper's (73 mN/m at 20 degC): fit with the same
     res = run(root, store, tmp_path / "report", fit_options={"liquid_properties": "paper"})
     tree = open_store(store)
-    assert set(GROUPS.values()) <= set(list_groups(tree))
+    paths = _paths(root)
+    assert set(paths.values()) | {SESSIONS_GROUP} <= set(list_groups(tree))
+    assert not set(GROUPS.values()) & set(list_groups(tree))  # nothing in the old one-session layout
     np.testing.assert_array_equal(tree[impact_group("keep")]["x"].values, np.arange(4.0))  # other side kept
-    law = tree[GROUPS["rh_law"]]
+    law = tree[paths["rh_law"]]
     # the Kelvin RH_c from the manifest's roughness is the generator's (same inputs, same formula)
     assert float(law["rh_c_kelvin"]) == pytest.approx(truth.rh_c_kelvin, abs=0.01)
     # the recovery proper: RH_c fitted from the curves alone lands on the generator's truth
@@ -43,7 +59,7 @@ def test_same_inputs_same_values(session, tmp_path):
     run(root, a, report=False)
     run(root, b, report=False)
     ta, tb = open_store(a), open_store(b)
-    for g in GROUPS.values():
+    for g in _paths(root).values():
         da, db = ta[g].to_dataset(), tb[g].to_dataset()
         for v in da.data_vars:
             assert da[v].equals(db[v]), (g, v)
@@ -146,14 +162,14 @@ def test_the_steps_one_by_one_record_what_run_records(session, tmp_path):
     assert rep.html.is_file() and rep.html.parent == steps.parent / "report" == rep.out_dir
     a, b = read_provenance(steps), read_provenance(whole)
     for name in ("curves", "rh_law"):
-        g = GROUPS[name]
+        g = _paths(root)[name]
         assert a[g]["parameters"] == b[g]["parameters"], name
         assert a[g]["inputs_sha256"] == b[g]["inputs_sha256"] == ing.inputs
         da, db = read_group(steps, g), read_group(whole, g)
         for v in da.data_vars:
             assert da[v].equals(db[v]), (name, v)
-    assert a[GROUPS["curves"]]["parameters"] == ext.parameters
-    assert a[GROUPS["rh_law"]]["parameters"] == fitted.parameters
+    assert a[_paths(root)["curves"]]["parameters"] == ext.parameters
+    assert a[_paths(root)["rh_law"]]["parameters"] == fitted.parameters
     assert fitted.parameters["session_values_from"] == "session manifest"
     assert fitted.parameters["n_boot"] == 50
     assert ext.parameters["pulloff_method"] == "fit" and "probe_diameter_m" in ext.parameters
@@ -170,7 +186,7 @@ def test_run_takes_the_extract_and_fit_options(session, tmp_path, capsys):
     assert "piecewise" in capsys.readouterr().out
     curves = read_group(store, GROUPS["curves"])
     assert curves.attrs["pulloff_method"] == "min" and curves.attrs["min_snr"] == 8.0
-    law = read_provenance(store)[GROUPS["rh_law"]]["parameters"]
+    law = read_provenance(store)[_paths(root)["rh_law"]]["parameters"]
     assert law["model"] == "piecewise" and law["n_boot"] == 20
     assert law["contact_angle"] == pytest.approx(np.radians(30))
 

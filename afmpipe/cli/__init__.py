@@ -1,8 +1,9 @@
 """The ``afmpipe`` command: one module per subcommand, each thin (parse, call the API, print).
 
 Subcommands, in pipeline order: ``ingest``, ``extract``, ``fit``, ``report``, ``run`` (all four in
-one go), then ``info``, ``synth``, ``bench``, ``show`` (one curve as a PNG) and ``export``
-(CSV/XLSX). Each module holds ``NAME``, ``HELP``, ``DESCRIPTION``, ``add_arguments(parser)`` and
+one go), then ``info``, ``synth``, ``bench``, ``show`` (one curve as a PNG), ``export``
+(CSV/XLSX) and ``study`` (the Kelvin test across the store's sessions). Each module holds ``NAME``,
+``HELP``, ``DESCRIPTION``, ``add_arguments(parser)`` and
 ``main(args) -> exit code``; the shared options are defined once in :mod:`afmpipe.cli._options`.
 A subcommand's options are added when it is used, so ``afmpipe --help`` imports neither numpy nor
 xarray.
@@ -19,12 +20,12 @@ from collections.abc import Sequence
 
 from ..core import __version__
 from ..core.console import EXIT_ERROR, EXIT_OK, EXIT_REJECTED, run_cli
-from . import _options, bench, export, extract, fit, info, ingest, report, run, show, synth
+from . import _options, bench, export, extract, fit, info, ingest, report, run, show, study, synth
 
 __all__ = ["main", "build_parser", "COMMANDS", "EXIT_OK", "EXIT_REJECTED", "EXIT_ERROR"]
 
 #: The subcommands, in the order ``--help`` lists them.
-COMMANDS = (ingest, extract, fit, report, run, info, synth, bench, show, export)
+COMMANDS = (ingest, extract, fit, report, run, info, synth, bench, show, export, study)
 
 
 def build_parser() -> argparse.ArgumentParser:

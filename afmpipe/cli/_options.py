@@ -29,6 +29,8 @@ __all__ = [
     "with_global_options",
     "add_session",
     "add_store",
+    "add_store_session",
+    "add_replace",
     "add_overwrite",
     "add_strict",
     "add_scheduler",
@@ -130,6 +132,19 @@ def add_store(parser: argparse.ArgumentParser, *, positional: bool = False) -> N
         return
     parser.add_argument("--store", default=str(DEFAULT_STORE), metavar="PATH",
                         help="the study store (default: %(default)s)")
+
+
+def add_store_session(parser: argparse.ArgumentParser, *, flag: str = "--session") -> None:
+    """``--session NAME``: which of the store's sessions (default: its only one)."""
+    parser.add_argument(flag, dest="session_name", metavar="NAME", default=None,
+                        help="the store's session to work on (default: the only one the store holds)")
+
+
+def add_replace(parser: argparse.ArgumentParser) -> None:
+    """``--replace``: replace a stored session of the same name from other inputs."""
+    parser.add_argument("--replace", action="store_true",
+                        help="replace the store's session of this name when it was read from other inputs "
+                             "(without it such a run is refused; other sessions are never touched)")
 
 
 def add_overwrite(parser: argparse.ArgumentParser) -> None:

@@ -19,6 +19,7 @@ DESCRIPTION = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of ``export``."""
     _options.add_store(parser, positional=True)
+    _options.add_store_session(parser)
     parser.add_argument("--csv", metavar="DIR", help="folder for the CSV files (created)")
     parser.add_argument("--xlsx", metavar="FILE", help="the workbook to write")
 
@@ -31,7 +32,7 @@ def main(args: argparse.Namespace) -> int:
     if args.csv is None and args.xlsx is None:
         raise MetadataError("nothing to write", key="--csv/--xlsx", hint="give --csv DIR and/or --xlsx FILE")
     try:
-        written = export(args.store, csv=args.csv, xlsx=args.xlsx)
+        written = export(args.store, csv=args.csv, xlsx=args.xlsx, session=args.session_name)
     except ImportError as exc:
         raise MetadataError(str(exc), key="--xlsx") from None
     for path in [*written.get("csv", []), *([written["xlsx"]] if "xlsx" in written else [])]:

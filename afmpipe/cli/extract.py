@@ -20,6 +20,7 @@ DESCRIPTION = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``extract``."""
     _options.add_store(parser)
+    _options.add_store_session(parser)
     _options.add_pulloff_options(parser)
     _options.add_scheduler(parser)
     _options.add_quality_options(parser)
@@ -29,9 +30,10 @@ def main(args: argparse.Namespace) -> int:
     """Extract; print how many curves have a pull-off force and the flag counts."""
     from ..pipeline import extract
 
-    res = extract(args.store, scheduler=args.scheduler, **_options.pulloff_options(args),
-                  **_options.quality_options(args))
+    res = extract(args.store, scheduler=args.scheduler, session=args.session_name,
+                  **_options.pulloff_options(args), **_options.quality_options(args))
     counts = ", ".join(f"{name} {n}" for name, n in res.flag_counts().items())
     print(f"extracted F_crit of {res.n_with_fcrit} of {res.n_curves} curves (method {args.method}), "
-          f"{res.n_usable} usable; flags: {counts or 'none'} -> {args.store} {GROUPS['curves']}")
+          f"{res.n_usable} usable; flags: {counts or 'none'} -> {args.store} "
+          f"session {res.curves.attrs.get('session', '')}")
     return EXIT_OK

@@ -22,7 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``fit``."""
     _options.add_store(parser)
     parser.add_argument("--session", metavar="SESSION",
-                        help="session folder or session.toml to take the session values from")
+                        help="session folder or session.toml to take the session values from (its "
+                             "name picks the store's session when stored)")
+    _options.add_store_session(parser, flag="--name")
     _options.add_law_options(parser)
     _options.add_quality_options(parser)
 
@@ -31,7 +33,7 @@ def main(args: argparse.Namespace) -> int:
     """Fit, write, print the headline."""
     from ..pipeline import fit
 
-    res = fit(args.store, session=args.session, **_options.quality_options(args),
+    res = fit(args.store, session=args.session, name=args.session_name, **_options.quality_options(args),
               **_options.law_options(args))
     print(res)
     print(f"wrote {GROUPS['rh_law']} to {args.store}")

@@ -23,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _options.add_session(parser)
     _options.add_store(parser)
     _options.add_overwrite(parser)
+    _options.add_replace(parser)
     _options.add_strict(parser)
 
 
@@ -31,7 +32,7 @@ def main(args: argparse.Namespace) -> int:
     from ..pipeline import ingest
 
     res = ingest(args.session, args.store, strict=args.strict, on_reject=_messages.reject_printer(args),
-                 progress=args.progress, overwrite=args.overwrite)
+                 progress=args.progress, overwrite=args.overwrite, replace=args.replace)
     _messages.warn(res.warnings.lines())
     print(
         f"ingested {res.n_curves} curves from {res.n_files} files ({len(res.reused)} reused from the "

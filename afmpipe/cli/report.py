@@ -15,6 +15,7 @@ DESCRIPTION = "Write report.html, the PNGs and summary.json from the store; prin
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``report``."""
     _options.add_store(parser)
+    _options.add_store_session(parser)
     parser.add_argument("--out", metavar="DIR", help="report folder (default: report/ beside the store)")
 
 
@@ -22,5 +23,5 @@ def main(args: argparse.Namespace) -> int:
     """Write the report, print its path."""
     from ..pipeline import report
 
-    print(report(args.store, args.out).html)
+    print(report(args.store, args.out, session=args.session_name).html)
     return EXIT_OK

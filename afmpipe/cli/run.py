@@ -22,6 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _options.add_session(parser)
     _options.add_store(parser)
     _options.add_overwrite(parser)
+    _options.add_replace(parser)
     parser.add_argument("--report", dest="report_dir", metavar="DIR",
                         help="report folder (default: report/ beside the store)")
     parser.add_argument("--no-report", dest="report", action="store_false", help="skip the report")
@@ -48,7 +49,7 @@ def main(args: argparse.Namespace) -> int:
         report=args.report,
         on_reject=_messages.reject_printer(args),
         progress=args.progress,
-        overwrite=args.overwrite,
+        overwrite=args.overwrite, replace=args.replace,
     )
     _messages.warn(res.ingest.warnings.lines())
     print(f"session {res.ingest.curves.attrs.get('session', '')}: {res.ingest.n_curves} curves, "

@@ -24,6 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE[:INDEX]",
         help="the curve's file (or a unique ending of it) and its index in the file",
     )
+    _options.add_store_session(parser)
     parser.add_argument("--out", metavar="PNG", help="the PNG to write (default: <file>_<index>.png here)")
 
 
@@ -37,7 +38,7 @@ def main(args: argparse.Namespace) -> int:
 
     file, index = parse_curve_spec(args.curve)
     try:
-        fig = plot_curve(args.store, file, index)
+        fig = plot_curve(args.store, file, index, session=args.session_name)
     except KeyError as exc:
         raise DataError(str(exc.args[0]), path=args.store, key=args.curve) from None
     out = Path(args.out) if args.out else Path(f"{Path(file).name}_{index if index is not None else 0}.png")

@@ -56,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``OUT_DIR`` and one option per generator parameter of :data:`SYNTH_OPTIONS`."""
     d = _generator_defaults()
     parser.add_argument("out_dir", metavar="OUT_DIR", help="session folder to write")
+    parser.add_argument("--setpoints", metavar="LIST", default=None,
+                        help="RH set points in percent, comma-separated (default: "
+                             f"{','.join(f'{x:g}' for x in d['setpoints'])})")
     for option, (key, unit, text) in SYNTH_OPTIONS.items():
         default = d[key]
         if unit is None:
@@ -75,6 +78,8 @@ def main(args: argparse.Namespace) -> int:
         value = getattr(args, key)
         if value is not None:
             given[key] = value if unit is None else _options.quantity(value, unit, option)
+    if args.setpoints is not None:
+        given["setpoints"] = _setpoints(args.setpoints)
     truth = generate_session(args.out_dir, **given)
     print(
         f"wrote {truth.n_curves} curves, the RH log and session.toml to {args.out_dir} "
@@ -82,3 +87,17 @@ def main(args: argparse.Namespace) -> int:
         "truth.json, truth_curves.csv)"
     )
     return EXIT_OK
+
+
+def _setpoints(text: str) -> tuple[float, ...]:
+    """``--setpoints 2,10,20``: RH set points in percent, each in (0, 100)."""
+    from ..core.errors import MetadataError
+
+    try:
+        values = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise MetadataError(f"{text!r} is not a comma-separated list of numbers", key="--setpoints",
+                            hint="e.g. --setpoints 2,10,20,30,40,50") from None
+    if not values or not all(0.0 < v < 100.0 for v in values):
+        raise MetadataError(f"{text!r}: every set point must lie in (0, 100) %RH", key="--setpoints")
+    return values

@@ -1,14 +1,24 @@
 """The study store: one netCDF4 file, read as an :class:`xarray.DataTree`.
 
-Groups (written by the steps that own them; :data:`GROUPS` is the one table of their paths)::
+A study holds many sessions side by side. Groups (written by the steps that own them;
+:func:`session_groups` is the one table of a session's paths)::
 
-    /quasi_static/force_curves   raw curves (compressed)
-    /quasi_static/curves         one row per curve: f_crit, rh, plateau, quality...
-    /quasi_static/rh_log         the cleaned RH/T log
-    /quasi_static/rh_law         the fitted humidity law
-    /quasi_static/rejected       files that could not be read, and why
-    /quasi_static/warnings       what was unusual in the run (used as given), and where
-    /impact/<name>               one impact sweep each (:func:`impact_group`)
+    /quasi_static/sessions                 the study's index: one row per session (SESSIONS_GROUP)
+    /quasi_static/study                    the Kelvin test across sessions (afmpipe study)
+    /quasi_static/<session>/force_curves   raw curves (compressed)
+    /quasi_static/<session>/curves         one row per curve: f_crit, rh, plateau, quality...
+    /quasi_static/<session>/rh_log         the cleaned RH/T log
+    /quasi_static/<session>/rh_law         the fitted humidity law
+    /quasi_static/<session>/rejected       files that could not be read, and why
+    /quasi_static/<session>/warnings       what was unusual in the run (used as given), and where
+    /impact/<name>                         one impact sweep each (:func:`impact_group`)
+
+:data:`GROUPS` names the parts of one session by their session-less paths (``/quasi_static/curves``),
+the layout stores had before sessions (schema 2). :func:`read_group` and :func:`read_groups` take such
+a path as "that part of the only session" (:func:`resolve_group`), so code written for one session
+keeps working on a store that holds one; with several sessions a session must be named. A store of
+the old layout is read as one session (named from its curves' ``session`` attribute), with one
+warning; it is migrated to the new layout only by a write (:func:`migration_moves`).
 
 Guarantees
 ----------
@@ -69,6 +79,20 @@ __all__ = [
     "check_writable",
     "backup_path",
     "GROUPS",
+    "QUASI_STATIC",
+    "SESSION_PARTS",
+    "SESSIONS_GROUP",
+    "STUDY_GROUP",
+    "check_session_name",
+    "session_group",
+    "session_groups",
+    "group_paths",
+    "group_attrs",
+    "stored_sessions",
+    "legacy_session",
+    "resolve_session",
+    "resolve_group",
+    "migration_moves",
     "IMPACT_ROOT",
     "PROVENANCE_KEYS",
     "impact_group",
@@ -100,6 +124,18 @@ GROUPS: Mapping[str, str] = MappingProxyType(
         "warnings": "/quasi_static/warnings",
     }
 )
+
+#: The parent of every quasi-static group.
+QUASI_STATIC = "/quasi_static"
+#: The groups of one session, in the order they are listed.
+SESSION_PARTS = tuple(GROUPS)
+#: The study's index of sessions (dim ``session``) and the Kelvin test across them.
+SESSIONS_GROUP = f"{QUASI_STATIC}/sessions"
+STUDY_GROUP = f"{QUASI_STATIC}/study"
+#: Names a session cannot take: they are groups of the study itself (or of the old layout).
+_RESERVED_NAMES = frozenset({*SESSION_PARTS, "sessions", "study"})
+_NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_.-")
+_NAME_MAX = 64
 
 #: The root attribute that marks a file as an afmpipe store, and its value.
 STORE_MARK_ATTR = "afmpipe_store"
@@ -134,6 +170,230 @@ def impact_group(name: str) -> str:
     if not clean:
         raise StoreError("an impact sweep needs a name", key="--name", hint="e.g. --name paper")
     return f"{IMPACT_ROOT}/{clean}"
+
+
+def check_session_name(name: str) -> str:
+    """A session name checked as a store group name: 1-64 letters, digits, ``_``, ``.``, ``-``, starting
+    with a letter or digit, and not the name of a group of the study itself (:data:`SESSION_PARTS`,
+    ``sessions``, ``study``). The check is linear in the name's length.
+
+    >>> check_session_name("sio2-glass_2024.03")
+    'sio2-glass_2024.03'
+
+    Raises
+    ------
+    StoreError
+        Naming the manifest key ``[session] name`` and what is wrong.
+    """
+    text = str(name)
+    why = ""
+    if not text:
+        why = "it is empty"
+    elif len(text) > _NAME_MAX:
+        why = f"it is longer than {_NAME_MAX} characters"
+    elif not set(text) <= _NAME_CHARS:
+        why = "only letters, digits, '_', '.' and '-' can name a store group"
+    elif text[0] in "._-":
+        why = "it must start with a letter or a digit"
+    elif text in _RESERVED_NAMES:
+        why = "it is the name of one of the study's own groups"
+    if why:
+        shown = text if len(text) <= _NAME_MAX else text[:_NAME_MAX] + "..."
+        raise StoreError(f"the session name {shown!r} cannot name a store group: {why}",
+                         key="[session] name", hint='set [session] name in session.toml, e.g. '
+                                                    'name = "sio2-glass-2024-03-01"')
+    return text
+
+
+def session_groups(session: str) -> dict[str, str]:
+    """The group paths of one session's parts: short name -> ``/quasi_static/<session>/<part>``.
+
+    >>> session_groups("demo")["curves"]
+    '/quasi_static/demo/curves'
+    """
+    name = check_session_name(session)
+    return {part: f"{QUASI_STATIC}/{name}/{part}" for part in SESSION_PARTS}
+
+
+def session_group(session: str, part: str) -> str:
+    """The group path of one part (:data:`SESSION_PARTS`) of a session."""
+    if part not in SESSION_PARTS:
+        raise StoreError(f"no session group {part!r}", hint=f"one of {', '.join(SESSION_PARTS)}")
+    return session_groups(session)[part]
+
+
+def group_paths(path: str | os.PathLike[str]) -> list[str]:
+    """Paths of the groups of the store that hold variables; only the metadata is read.
+
+    Raises
+    ------
+    StoreError
+        If there is no store at ``path`` or it cannot be read.
+    """
+    import netCDF4
+
+    path = _existing(path)
+    out: list[str] = []
+
+    def walk(group: Any, prefix: str) -> None:
+        for name, child in group.groups.items():
+            here = f"{prefix}/{name}"
+            if child.variables:
+                out.append(here)
+            walk(child, here)
+
+    try:
+        with netCDF4.Dataset(path, "r") as nc:
+            walk(nc, "")
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise StoreError(f"cannot read the store ({exc})", path=path) from None
+    return sorted(out)
+
+
+def group_attrs(path: str | os.PathLike[str], group: str) -> dict[str, Any]:
+    """The attributes of one group (only the metadata is read); empty for an absent group."""
+    import netCDF4
+
+    path = _existing(path)
+    try:
+        with netCDF4.Dataset(path, "r") as nc:
+            node = nc[_normalize_group(group)]
+            return {k: node.getncattr(k) for k in node.ncattrs()}
+    except (IndexError, KeyError):
+        return {}
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise StoreError(f"cannot read the store ({exc})", path=path) from None
+
+
+def stored_sessions(paths: Iterable[str]) -> list[str]:
+    """The sessions of the new layout among group ``paths`` (a ``/quasi_static/<name>/<part>`` each).
+
+    >>> stored_sessions(["/quasi_static/a/curves", "/quasi_static/a/rh_log", "/quasi_static/sessions"])
+    ['a']
+    """
+    names = set()
+    for p in paths:
+        parts = p.strip("/").split("/")
+        if len(parts) == 3 and parts[0] == QUASI_STATIC.strip("/") and parts[2] in SESSION_PARTS:
+            names.add(parts[1])
+    return sorted(names)
+
+
+def _legacy_paths(paths: Iterable[str]) -> list[str]:
+    """The groups of the old one-session layout (``/quasi_static/<part>``) among ``paths``."""
+    return [p for p in paths if p in GROUPS.values()]
+
+
+#: Stores whose old layout this process has already said it reads (say so once per store).
+_LEGACY_WARNED: set[str] = set()
+
+
+def legacy_session(path: str | os.PathLike[str], paths: Iterable[str] | None = None) -> str | None:
+    """The name under which a store of the old one-session layout is read, or None for a store of the
+    new layout. The name is the ``session`` attribute of its curves (made a valid group name), else
+    ``"session"``. Warns once per store (:class:`UserWarning`) that the old layout is read as one session.
+    """
+    import warnings
+
+    path = Path(path)
+    paths = group_paths(path) if paths is None else list(paths)
+    old = _legacy_paths(paths)
+    if not old:
+        return None
+    name = ""
+    import netCDF4
+
+    with contextlib.suppress(OSError, RuntimeError, KeyError, ValueError), netCDF4.Dataset(path, "r") as nc:
+        for part in ("curves", "force_curves"):
+            if GROUPS[part] in old:
+                name = str(nc[GROUPS[part]].getncattr("session")) if "session" in nc[GROUPS[part]].ncattrs() \
+                    else ""
+                if name:
+                    break
+    name = "".join(c if c in _NAME_CHARS else "-" for c in name[:_NAME_MAX]).lstrip("._-")
+    if not name or name in _RESERVED_NAMES:
+        name = "session"
+    key = str(path.resolve())
+    if key not in _LEGACY_WARNED:
+        _LEGACY_WARNED.add(key)
+        warnings.warn(f"{path}: a store of the old one-session layout (/quasi_static/curves...); read as "
+                      f"session {name!r}, moved to /quasi_static/{name}/ by the next write",
+                      UserWarning, stacklevel=3)
+    return name
+
+
+def _session_prefixes(path: str | os.PathLike[str]) -> tuple[list[str], dict[str, str]]:
+    """The store's group paths and its sessions: name -> the group holding its parts."""
+    paths = group_paths(path)
+    prefixes = {n: f"{QUASI_STATIC}/{n}" for n in stored_sessions(paths)}
+    legacy = legacy_session(path, paths)
+    if legacy is not None and legacy not in prefixes:
+        prefixes[legacy] = QUASI_STATIC
+    return paths, dict(sorted(prefixes.items()))
+
+
+def resolve_session(path: str | os.PathLike[str], session: str | None = None) -> tuple[str, str]:
+    """The session a command works on: ``session``, else the store's only one.
+
+    Returns
+    -------
+    (name, prefix)
+        The session's name and the group that holds its parts (``/quasi_static/<name>``, or
+        ``/quasi_static`` for a store of the old layout).
+
+    Raises
+    ------
+    StoreError
+        If the store holds no session, or several and none is named, or not the one named (the
+        message lists those it holds).
+    """
+    _, prefixes = _session_prefixes(path)
+    held = ", ".join(prefixes) or "none"
+    if session is None:
+        if len(prefixes) == 1:
+            return next(iter(prefixes.items()))
+        if not prefixes:
+            raise StoreError("the store holds no quasi-static session", path=path,
+                             hint="run `afmpipe run SESSION --store PATH` first")
+        raise StoreError(f"the store holds {len(prefixes)} sessions ({held}): name one", path=path,
+                         key="--session", hint="give --session NAME")
+    name = check_session_name(session)
+    if name not in prefixes:
+        raise StoreError(f"no session {name!r} in the store (sessions: {held})", path=path, key="--session")
+    return name, prefixes[name]
+
+
+def resolve_group(path: str | os.PathLike[str], group: str, session: str | None = None) -> str:
+    """The stored path of ``group``: a session part named by its session-less path
+    (``/quasi_static/curves``, see :data:`GROUPS`) is that part of ``session`` (default: the only one);
+    any other path is returned as it is.
+
+    Raises
+    ------
+    StoreError
+        As :func:`resolve_session`, when a session part is asked for and no one session is meant.
+    """
+    g = _normalize_group(group)
+    part = g.rsplit("/", 1)[-1]
+    if GROUPS.get(part) != g:
+        return g
+    if session is None and g in group_paths(path) and not stored_sessions(group_paths(path)):
+        legacy_session(path)  # the old layout, read as it is (and said once)
+        return g
+    _, prefix = resolve_session(path, session)
+    return f"{prefix}/{part}"
+
+
+def migration_moves(path: str | os.PathLike[str]) -> dict[str, str]:
+    """How a write moves the old one-session layout into the new one: old group -> new group (empty for
+    a store of the new layout, or no store)."""
+    if not Path(path).exists() or store_status(path).kind not in ("store", "legacy"):
+        return {}
+    paths = group_paths(path)
+    name = legacy_session(path, paths)
+    if name is None:
+        return {}
+    return {g: f"{QUASI_STATIC}/{name}/{g.rsplit('/', 1)[-1]}" for g in _legacy_paths(paths)}
 
 
 _TIME_UNITS = "nanoseconds since 1970-01-01T00:00:00"
@@ -530,6 +790,7 @@ def write_groups(
     parameters: Mapping[str, Any] | None = None,
     inputs: Mapping[str, str] | None = None,
     remove: tuple[str, ...] = (),
+    moves: Mapping[str, str] | None = None,
     overwrite: bool = False,
 ) -> Path | None:
     """Write (replace) several groups at once, atomically, leaving all others as they were.
@@ -544,6 +805,8 @@ def write_groups(
         Provenance (see :func:`provenance`), added to each written group's attributes.
     remove
         Groups to delete (their children too).
+    moves
+        Groups carried over under another path (old -> new, :func:`migration_moves`), as they were.
     overwrite
         Replace a file at ``path`` that is not an afmpipe store (another program's, or of a newer
         schema): it is first copied to :func:`backup_path`, then a new store is written over it.
@@ -572,15 +835,18 @@ def write_groups(
     prov = provenance(parameters, inputs)
     new = {_normalize_group(g): ds for g, ds in groups.items()}
     drop = tuple(_normalize_group(g) for g in remove)
+    moved = {_normalize_group(a): _normalize_group(b) for a, b in (moves or {}).items()}
     with store_lock(path):
         old, backup, old_version = _open_existing(path, overwrite)
         nodes: dict[str, xr.Dataset] = {}
         if old is not None:
             for node in old.subtree:
                 p = node.path
-                if p == "/" or p in new or any(p == d or p.startswith(d + "/") for d in drop):
+                target = moved.get(p, p)
+                if p == "/" or any(q == d or q.startswith(d + "/") for d in drop for q in (p, target)):
                     continue
-                nodes[p] = node.to_dataset(inherit=False)
+                if target not in new:
+                    nodes[target] = node.to_dataset(inherit=False)
         for g, ds in new.items():
             ds = _prepare(ds)
             ds.attrs.update({k: v for k, v in prov.items() if k not in ds.attrs or k == "written_utc"})
@@ -701,7 +967,7 @@ def open_store(path: str | os.PathLike[str]) -> xr.DataTree:
     return _with_tree(path, lambda tree: tree.load())
 
 
-def read_group(path: str | os.PathLike[str], group: str) -> xr.Dataset:
+def read_group(path: str | os.PathLike[str], group: str, session: str | None = None) -> xr.Dataset:
     """One group of the store as a Dataset, loaded into memory.
 
     Parameters
@@ -709,7 +975,11 @@ def read_group(path: str | os.PathLike[str], group: str) -> xr.Dataset:
     path
         Store file (netCDF4).
     group
-        Group path, e.g. ``/quasi_static/curves`` (the leading slash is optional).
+        Group path, e.g. ``/quasi_static/demo/curves`` (the leading slash is optional); a session part
+        by its session-less path (``/quasi_static/curves``) is that part of ``session``
+        (:func:`resolve_group`).
+    session
+        The session meant by a session-less path (default: the store's only one).
 
     Returns
     -------
@@ -723,8 +993,8 @@ def read_group(path: str | os.PathLike[str], group: str) -> xr.Dataset:
     """
     import xarray as xr
 
-    group = _normalize_group(group)
     path = _existing(path)
+    group = resolve_group(path, group, session)
     try:  # only this group is read and decoded, not the whole tree
         with xr.open_dataset(path, group=group, engine="netcdf4") as ds:
             return ds.load()
@@ -734,7 +1004,8 @@ def read_group(path: str | os.PathLike[str], group: str) -> xr.Dataset:
     raise StoreError(f"no group {group} (groups present: {present})", path=path)
 
 
-def read_groups(path: str | os.PathLike[str], groups: Iterable[str]) -> dict[str, xr.Dataset | None]:
+def read_groups(path: str | os.PathLike[str], groups: Iterable[str],
+                session: str | None = None) -> dict[str, xr.Dataset | None]:
     """Several groups of the store in one read, loaded into memory; None for a group that is absent
     or holds nothing.
 
@@ -743,7 +1014,10 @@ def read_groups(path: str | os.PathLike[str], groups: Iterable[str]) -> dict[str
     path
         Store file (netCDF4).
     groups
-        Group paths, e.g. ``GROUPS.values()``.
+        Group paths, e.g. ``GROUPS.values()``; session-less paths of session parts are those of
+        ``session`` (:func:`resolve_group`).
+    session
+        The session meant by session-less paths (default: the store's only one).
 
     Returns
     -------
@@ -756,11 +1030,17 @@ def read_groups(path: str | os.PathLike[str], groups: Iterable[str]) -> dict[str
         If there is no store at ``path`` or it cannot be read.
     """
 
+    groups = list(groups)
+    stored = {g: _resolve_many(path, g, session) for g in groups}
+
     def take(tree: xr.DataTree) -> dict[str, xr.Dataset | None]:
         out: dict[str, xr.Dataset | None] = {}
         for g in groups:
+            if stored[g] is None:
+                out[g] = None
+                continue
             try:
-                ds = tree[_normalize_group(g)].to_dataset(inherit=False)
+                ds = tree[stored[g]].to_dataset(inherit=False)
             except KeyError:
                 out[g] = None
                 continue
@@ -768,6 +1048,16 @@ def read_groups(path: str | os.PathLike[str], groups: Iterable[str]) -> dict[str
         return out
 
     return _with_tree(path, take)
+
+
+def _resolve_many(path: str | os.PathLike[str], group: str, session: str | None) -> str | None:
+    """:func:`resolve_group`, with None for a session part of a store that holds no session."""
+    try:
+        return resolve_group(path, group, session)
+    except StoreError as exc:
+        if "holds no quasi-static session" in exc.message:
+            return None
+        raise
 
 
 def parse_provenance(attrs: Mapping[str, Any]) -> dict[str, Any]:

@@ -135,10 +135,11 @@ def store_values(store: Path) -> dict[str, np.ndarray]:
 
     tree = open_store(store)
     out = {}
-    for g in list_groups(tree):
-        if g not in QS:
+    for stored in list_groups(tree):
+        g = f"/quasi_static/{stored.rsplit('/', 1)[-1]}" if stored.startswith("/quasi_static/") else stored
+        if g not in QS:  # a session's groups by their session-less paths (one session per scenario)
             continue
-        ds = tree[g].to_dataset(inherit=False)
+        ds = tree[stored].to_dataset(inherit=False)
         for name, var in ds.variables.items():
             out[f"{g}/{name}"] = var.values
     return out
@@ -804,10 +805,18 @@ PAYLOAD = "<script>alert(1)</script>"
 
 def markup(work: Path) -> Result:
     """Markup in the session name, a file name and a header value: the report escapes all of it."""
+    from afmpipe.core.errors import StoreError
     from afmpipe.pipeline import run
 
     res = Result("markup in session name, file name, header")
-    session = make_session(work / "session", seed=18, n_curves=30, name=f"evil {PAYLOAD}")
+    # a session name is a store group's name: one with markup is refused before anything is read
+    try:
+        run(make_session(work / "evil", seed=18, n_curves=30, name=f"evil {PAYLOAD}"), work / "store.nc",
+            report=False, progress=False)
+        name_refused = False
+    except StoreError as exc:
+        name_refused = exc.key == "[session] name" and not (work / "store.nc").exists()
+    session = make_session(work / "session", seed=18, n_curves=30, name="evil-session")
     first = sorted((session / "curves").glob("*.txt"))[0]
     text = first.read_text().replace("# instrument: CSPM5500 (synthetic)", f"# instrument: {PAYLOAD}")
     first.write_text(text)
@@ -822,7 +831,7 @@ def markup(work: Path) -> Result:
     raw_hits = [s for s in (PAYLOAD, "<script>alert(3)", "<img src=x", "<b>not a curve") if s in html]
     escaped = {
         "header value in a reason": "&lt;script&gt;alert(3)&lt;/script&gt;" in html,
-        "session name": "evil &lt;script&gt;alert(1)&lt;/script&gt;" in html,
+        "session name (refused as a group name)": name_refused,
         "file name": "curve_&lt;img src=x onerror=alert(2)&gt;.txt" in html,
     }
     res.runs = 1
