@@ -387,7 +387,7 @@ def kelvin_test(study_: Study, *, roughness_rel_err: float = DEFAULT_ROUGHNESS_R
     rows = []
     for name in study_.names:
         i = names.index(name) if name in names else None
-        irow = {k: index[k].values[i].item() for k in index.data_vars} if i is not None else {}
+        irow = {k: _item(index[k].values[i]) for k in index.data_vars} if i is not None else {}
         g = study_[name]
         rows.append(_session_row(name, irow, g.get("curves"), g.get("rh_law"), roughness_rel_err))
     ds = xr.Dataset(coords={"session": ("session", np.array([r["session"] for r in rows], dtype=object))})
@@ -509,3 +509,8 @@ class _StudyModule(types.ModuleType):
 
 
 sys.modules[__name__].__class__ = _StudyModule
+
+
+def _item(v: Any) -> Any:
+    """A numpy scalar as a Python one (strings as they are)."""
+    return v.item() if hasattr(v, "item") else v

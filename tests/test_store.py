@@ -1,4 +1,8 @@
-"""The store: exact round trips, group updates that leave the rest alone, atomicity, the lock."""
+"""The store: exact round trips, group updates that leave the rest alone, atomicity, the lock.
+
+The tests that take ``store`` run on both backends, the netCDF4 file and the zarr folder (the same
+guarantees); those on one file format's own bytes (a netCDF file's root edited with netCDF4, the
+schema-1 layout) run on netCDF, and their zarr counterparts are at the end."""
 
 from __future__ import annotations
 
@@ -61,8 +65,25 @@ def big_ds():
     return xr.Dataset({"force": (("curve", "sample"), np.random.default_rng(1).normal(size=(4, 1000)))})
 
 
-def test_round_trip_exact(tmp_path):
-    p = tmp_path / "s.nc"
+BACKENDS = ("nc", "zarr")
+
+
+@pytest.fixture(params=BACKENDS)
+def store(request, tmp_path):
+    """A store path maker of one backend: ``store("s")`` -> ``tmp/s.nc`` or ``tmp/s.zarr``."""
+    def make(name="s"):
+        return tmp_path / f"{name}.{request.param}"
+
+    make.backend = request.param
+    return make
+
+
+def _open_kwargs(p):
+    return {"engine": "zarr", "consolidated": False} if p.suffix == ".zarr" else {"engine": "netcdf4"}
+
+
+def test_round_trip_exact(store):
+    p = store()
     ds = curves_ds()
     write_group(p, "/quasi_static/curves", ds, parameters={"k": 40.0}, inputs={"a.txt": "ab"})
     back = read_group(p, "quasi_static/curves")
@@ -87,23 +108,24 @@ def test_round_trip_exact(tmp_path):
     assert list(back["quality"].attrs["flag_masks"]) == [1, 2, 4]
 
 
-def test_readable_with_plain_xarray(tmp_path):
-    p = tmp_path / "s.nc"
+def test_readable_with_plain_xarray(store):
+    p = store()
     write_groups(p, {"/quasi_static/curves": curves_ds(), "/impact/sweep_a": big_ds()})
-    tree = xr.open_datatree(p)
+    tree = xr.open_datatree(p, **_open_kwargs(p))
     assert set(tree["quasi_static"].children) == {"curves"}
     assert tree["impact/sweep_a"]["force"].shape == (4, 1000)
     tree.close()
 
 
 def raw_groups(p):
-    with xr.open_datatree(p, decode_cf=False, mask_and_scale=False, decode_times=False) as t:
+    with xr.open_datatree(p, decode_cf=False, mask_and_scale=False, decode_times=False,
+                          **_open_kwargs(p)) as t:
         t = t.load()
     return {n.path: n.to_dataset(inherit=False) for n in t.subtree}
 
 
-def test_update_leaves_other_groups_identical(tmp_path):
-    p = tmp_path / "s.nc"
+def test_update_leaves_other_groups_identical(store):
+    p = store()
     write_groups(
         p,
         {"/quasi_static/curves": curves_ds(), "/quasi_static/rh_log": big_ds(), "/impact/a": big_ds()},
@@ -119,13 +141,14 @@ def test_update_leaves_other_groups_identical(tmp_path):
     assert "/impact/b" in after
     assert not after["/quasi_static/rh_log"].identical(before["/quasi_static/rh_log"])
     # the untouched group kept its compression
-    t = xr.open_datatree(p)
-    assert t["impact/a"]["force"].encoding.get("zlib") is True
+    t = xr.open_datatree(p, **_open_kwargs(p))
+    enc = t["impact/a"]["force"].encoding
+    assert enc.get("zlib") is True if store.backend == "nc" else enc.get("compressors")
     t.close()
 
 
-def test_remove_group_and_children_kept(tmp_path):
-    p = tmp_path / "s.nc"
+def test_remove_group_and_children_kept(store):
+    p = store()
     write_groups(p, {"/impact/a": big_ds(), "/impact/b": big_ds()})
     write_groups(p, {}, remove=("/impact/a",))
     tree = open_store(p)
@@ -145,8 +168,8 @@ def test_not_a_store(tmp_path):
         read_group(tmp_path / "ok.nc", "/impact/zzz")
 
 
-def test_lock_refuses_second_writer(tmp_path):
-    p = tmp_path / "s.nc"
+def test_lock_refuses_second_writer(store):
+    p = store()
     write_group(p, "/impact/a", big_ds())
     holder = subprocess.Popen(
         [
@@ -208,11 +231,11 @@ def test_sigkill_mid_write_leaves_previous_store(tmp_path):
     assert not list(tmp_path.glob(".s.nc.*.tmp"))
 
 
-def test_sigkill_at_random_moments(tmp_path):
+def test_sigkill_at_random_moments(store):
     """A real writer killed at several moments: the store is always the old one or the new one."""
-    p = tmp_path / "s.nc"
+    p = store()
     write_group(p, "/impact/a", big_ds())
-    old = p.read_bytes()
+    old = p.read_bytes() if p.is_file() else None
     script = (
         "import sys, numpy as np, xarray as xr\n"
         "from afmpipe.core.store import write_group\n"
@@ -227,10 +250,11 @@ def test_sigkill_at_random_moments(tmp_path):
         tree = open_store(p)  # always readable
         has_big = "big" in tree["impact"].children
         outcomes.add(has_big)
-        if not has_big:
-            assert p.read_bytes() == old
-        else:
+        np.testing.assert_array_equal(tree["impact/a"]["force"].values, big_ds()["force"].values)
+        if has_big:
             assert tree["impact/big"]["x"].shape == (400, 2000)
+        elif old is not None:
+            assert p.read_bytes() == old
     assert False in outcomes  # at least one kill landed before the rename
 
 
@@ -247,8 +271,8 @@ def test_store_mode_follows_umask_and_is_kept(tmp_path):
         os.umask(old)
 
 
-def test_lock_is_reentrant_in_one_process_only(tmp_path):
-    p = tmp_path / "s.nc"
+def test_lock_is_reentrant_in_one_process_only(store):
+    p = store()
     with store_lock(p):
         write_group(p, "/impact/a", big_ds())  # the pipeline holds the lock around its own writes
         with store_lock(p):
@@ -271,14 +295,19 @@ def test_the_group_table():
         impact_group(" / ")
 
 
-def test_read_provenance_parses_what_write_groups_records(tmp_path):
-    p = tmp_path / "s.nc"
+def test_read_provenance_parses_what_write_groups_records(store, tmp_path):
+    p = store()
     write_groups(p, {GROUPS["curves"]: curves_ds(), impact_group("a"): big_ds()},
                  parameters={"k": 40.0, "method": "fit", "nested": {"a": [1, 2]}}, inputs={"b.txt": "cd"})
     # a group another program wrote (no provenance) and one whose JSON is damaged
-    xr.Dataset({"x": ("i", np.arange(3.0))}).to_netcdf(p, mode="a", group="/other", engine="netcdf4")
     bad = xr.Dataset({"x": ("i", np.arange(2.0))}, attrs={"parameters": "{not json", "inputs_sha256": "[]"})
-    bad.to_netcdf(p, mode="a", group="/damaged", engine="netcdf4")
+    other = xr.Dataset({"x": ("i", np.arange(3.0))})
+    if store.backend == "nc":
+        other.to_netcdf(p, mode="a", group="/other", engine="netcdf4")
+        bad.to_netcdf(p, mode="a", group="/damaged", engine="netcdf4")
+    else:
+        other.to_zarr(p, mode="a", group="other", consolidated=False)
+        bad.to_zarr(p, mode="a", group="damaged", consolidated=False)
     prov = read_provenance(p)
     assert set(prov) == {GROUPS["curves"], "/impact/a", "/other", "/damaged"}
     for g in (GROUPS["curves"], "/impact/a"):
@@ -294,8 +323,8 @@ def test_read_provenance_parses_what_write_groups_records(tmp_path):
         read_provenance(tmp_path / "absent.nc")
 
 
-def test_read_groups_one_read_absent_is_none(tmp_path):
-    p = tmp_path / "s.nc"
+def test_read_groups_one_read_absent_is_none(store):
+    p = store()
     write_groups(p, {GROUPS["curves"]: curves_ds(), GROUPS["rh_log"]: xr.Dataset()})
     got = read_groups(p, GROUPS.values())
     assert list(got) == list(GROUPS.values())
@@ -416,3 +445,127 @@ def test_a_schema_1_store_says_so_until_its_force_curves_are_rewritten(tmp_path)
 
     write_group(p, GROUPS["force_curves"], as_ragged(read_group(p, GROUPS["force_curves"])))
     assert store_status(p).version == SCHEMA_VERSION
+
+
+# ------------------------------------------------------------------------- the zarr store's own
+def _tree_state(p):
+    """Every file under a zarr store: relative path -> (sha256, mtime_ns)."""
+    import hashlib
+
+    return {str(f.relative_to(p)): (hashlib.sha256(f.read_bytes()).hexdigest(), f.stat().st_mtime_ns)
+            for f in sorted(p.rglob("*")) if f.is_file()}
+
+
+def _root_meta(p):
+    return json.loads((p / "zarr.json").read_text())
+
+
+def test_zarr_marks_itself_and_keeps_its_root(tmp_path):
+    from afmpipe.core.store import SCHEMA_ATTR, SCHEMA_VERSION, STORE_MARK, STORE_MARK_ATTR, store_status
+
+    p = tmp_path / "s.zarr"
+    write_group(p, "/impact/a", big_ds())
+    meta = _root_meta(p)
+    assert meta["attributes"][STORE_MARK_ATTR] == STORE_MARK
+    assert meta["attributes"][SCHEMA_ATTR] == SCHEMA_VERSION and store_status(p).kind == "store"
+    meta["attributes"]["operator"] = "J. Doe"  # a user adds to the root
+    (p / "zarr.json").write_text(json.dumps(meta))
+    write_group(p, "/impact/b", big_ds())
+    tree = open_store(p)
+    assert tree.attrs["operator"] == "J. Doe" and {"a", "b"} <= set(tree["impact"].children)
+    assert not (tmp_path / "s.zarr.staging").exists() and not (tmp_path / "s.zarr.journal.json").exists()
+
+
+def test_zarr_foreign_folder_refused_untouched_and_overwritten_only_with_a_backup(tmp_path):
+    p = tmp_path / "theirs.zarr"
+    xr.Dataset({"temp": ("t", np.arange(5.0))}, attrs={"institution": "another lab"}).to_zarr(
+        p, consolidated=False)
+    before = _tree_state(p)
+    with pytest.raises(StoreError, match="without the afmpipe mark.*left untouched"):
+        write_group(p, "/impact/a", big_ds())
+    assert _tree_state(p) == before
+    backup = write_group(p, "/impact/a", big_ds(), overwrite=True)
+    assert backup is not None and {k: v[0] for k, v in _tree_state(backup).items()} == \
+        {k: v[0] for k, v in before.items()}
+    tree = open_store(p)
+    assert "temp" not in tree.to_dataset(inherit=False) and "a" in tree["impact"].children
+    (tmp_path / "plain.zarr").mkdir()
+    (tmp_path / "plain.zarr" / "notes.txt").write_text("mine")
+    with pytest.raises(StoreError, match="not a zarr store"):
+        write_group(tmp_path / "plain.zarr", "/impact/a", big_ds())
+    assert (tmp_path / "plain.zarr" / "notes.txt").read_text() == "mine"
+
+
+def test_zarr_newer_schema_is_refused(tmp_path):
+    from afmpipe.core.store import SCHEMA_ATTR
+
+    p = tmp_path / "s.zarr"
+    write_group(p, "/impact/a", big_ds())
+    meta = _root_meta(p)
+    meta["attributes"][SCHEMA_ATTR] = 99
+    (p / "zarr.json").write_text(json.dumps(meta))
+    before = _tree_state(p)
+    with pytest.raises(StoreError, match="newer afmpipe"):
+        write_group(p, "/impact/b", big_ds())
+    with pytest.raises(StoreError, match="newer afmpipe"):
+        open_store(p)
+    assert _tree_state(p) == before
+
+
+def test_zarr_writes_only_the_groups_written(tmp_path):
+    """Adding or replacing a group leaves every other group's files as they were (not rewritten)."""
+    p = tmp_path / "s.zarr"
+    write_groups(p, {"/quasi_static/a/curves": curves_ds(), "/impact/a": big_ds(), "/impact/b": big_ds()})
+    keep = {k: v for k, v in _tree_state(p).items() if k.startswith(("quasi_static/a/", "impact/a/"))}
+    assert keep
+    time.sleep(0.01)
+    write_group(p, "/impact/b", curves_ds(seed=4))
+    write_group(p, "/quasi_static/b/curves", curves_ds(seed=5))
+    after = _tree_state(p)
+    assert {k: after[k] for k in keep} == keep  # same bytes, same mtimes
+    np.testing.assert_array_equal(read_group(p, "/impact/b")["f_crit"].values,
+                                  curves_ds(seed=4)["f_crit"].values)
+
+
+ZARR_KILLER = """
+import os, sys, signal, numpy as np, xarray as xr
+from afmpipe.core import store, store_zarr
+path, when = sys.argv[1], sys.argv[2]
+if when == "staging":
+    real_stage = store_zarr._stage
+    def dying_stage(ds, staging):
+        real_stage(ds, staging)
+        os.kill(os.getpid(), signal.SIGKILL)
+    store_zarr._stage = dying_stage
+else:
+    real_swap = store_zarr._swap_in
+    def dying_swap(staging, target, write_id):
+        real_swap(staging, target, write_id)
+        os.kill(os.getpid(), signal.SIGKILL)       # after the first group's swap, before the second's
+    store_zarr._swap_in = dying_swap
+store.write_groups(path, {"/impact/a": xr.Dataset({"force": ("i", np.full(7, 2.0))}),
+                          "/impact/c": xr.Dataset({"x": ("i", np.zeros(10))})})
+"""
+
+
+@pytest.mark.parametrize("when", ["staging", "swapping"])
+def test_zarr_killed_writer_leaves_every_group_old_or_new(tmp_path, when):
+    p = tmp_path / "s.zarr"
+    write_groups(p, {"/impact/a": big_ds(), "/impact/b": big_ds()})
+    before = _tree_state(p)
+    proc = subprocess.run([sys.executable, "-c", ZARR_KILLER, str(p), when], capture_output=True)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    tree = open_store(p)  # readable at once, without any recovery
+    np.testing.assert_array_equal(tree["impact/b"]["force"].values, big_ds()["force"].values)
+    a = tree["impact/a"]["force"].values
+    if when == "staging":
+        assert _tree_state(p) == before  # nothing of the store changed
+        np.testing.assert_array_equal(a, big_ds()["force"].values)
+    else:
+        np.testing.assert_array_equal(a, np.full(7, 2.0))  # the first swap happened, whole
+        assert "c" not in tree["impact"].children
+    # the next writer finishes the dead one's journal (c arrives) or discards its staging
+    write_group(p, "/impact/d", big_ds())
+    tree = open_store(p)
+    assert ("c" in tree["impact"].children) == (when == "swapping")
+    assert not (tmp_path / "s.zarr.staging").exists() and not (tmp_path / "s.zarr.journal.json").exists()

@@ -44,6 +44,14 @@ def two_sessions(tmp_path_factory):
     return (a, ta), (b, tb)
 
 
+def _state(store):
+    """The store's bytes (a netCDF file) or every file's bytes and mtime (a zarr folder)."""
+    if store.is_file():
+        return store.read_bytes()
+    files = sorted(f for f in store.rglob("*") if f.is_file())
+    return {str(f.relative_to(store)): (f.read_bytes(), f.stat().st_mtime_ns) for f in files}
+
+
 def _values(store, group):
     ds = read_group(store, group)
     return {k: v.values.copy() for k, v in ds.variables.items()}
@@ -77,9 +85,10 @@ def test_bad_session_name_in_a_manifest_stops_the_run_untouched(two_sessions, tm
     assert store.read_bytes() == before
 
 
-def test_two_sessions_side_by_side_each_run_writes_only_its_own(two_sessions, tmp_path):
+@pytest.mark.parametrize("suffix", [".nc", ".zarr"])
+def test_two_sessions_side_by_side_each_run_writes_only_its_own(two_sessions, tmp_path, suffix):
     (a, _), (b, _) = two_sessions
-    store = tmp_path / "study.nc"
+    store = tmp_path / f"study{suffix}"
     run(a, store, report=False, progress=False)
     first = {g: _values(store, g) for g in session_groups("rough-a").values()}
     run(b, store, report=False, progress=False)
@@ -103,21 +112,22 @@ def test_two_sessions_side_by_side_each_run_writes_only_its_own(two_sessions, tm
     assert read_group(store, GROUPS["curves"], session="rough-b").sizes["curve"] > 0
 
 
-def test_same_name_other_inputs_is_refused_unless_replace(two_sessions, tmp_path, capsys):
+@pytest.mark.parametrize("suffix", [".nc", ".zarr"])
+def test_same_name_other_inputs_is_refused_unless_replace(two_sessions, tmp_path, capsys, suffix):
     (a, _), (b, _) = two_sessions
-    store = tmp_path / "study.nc"
+    store = tmp_path / f"study{suffix}"
     run(a, store, report=False, progress=False)
     run(b, store, report=False, progress=False)
     impostor = tmp_path / "impostor"
     generate_session(impostor, seed=99, name="rough-a", roughness=3.0e-9, **SMALL)
-    before = store.read_bytes()
+    before = _state(store)
     assert main(["run", str(impostor), "--store", str(store), "--no-report"]) == 2
     err = capsys.readouterr().err
     assert "'rough-a'" in err and "--replace" in err
-    assert store.read_bytes() == before
+    assert _state(store) == before
     with pytest.raises(SessionExistsError):
         afmpipe.ingest(impostor, store, progress=False)
-    assert store.read_bytes() == before
+    assert _state(store) == before
     other = {g: _values(store, g) for g in session_groups("rough-b").values()}
     assert main(["run", str(impostor), "--store", str(store), "--no-report", "--replace"]) == 0
     index = read_group(store, SESSIONS_GROUP)

@@ -63,6 +63,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
+from . import store_zarr
 from .errors import StoreError, StoreLockedError
 
 if TYPE_CHECKING:
@@ -233,6 +234,8 @@ def group_paths(path: str | os.PathLike[str]) -> list[str]:
     import netCDF4
 
     path = _existing(path)
+    if store_zarr.is_zarr_path(path):
+        return store_zarr.group_paths(path)
     out: list[str] = []
 
     def walk(group: Any, prefix: str) -> None:
@@ -255,6 +258,8 @@ def group_attrs(path: str | os.PathLike[str], group: str) -> dict[str, Any]:
     import netCDF4
 
     path = _existing(path)
+    if store_zarr.is_zarr_path(path):
+        return store_zarr.group_attrs(path, _normalize_group(group))
     try:
         with netCDF4.Dataset(path, "r") as nc:
             node = nc[_normalize_group(group)]
@@ -301,15 +306,11 @@ def legacy_session(path: str | os.PathLike[str], paths: Iterable[str] | None = N
     if not old:
         return None
     name = ""
-    import netCDF4
-
-    with contextlib.suppress(OSError, RuntimeError, KeyError, ValueError), netCDF4.Dataset(path, "r") as nc:
-        for part in ("curves", "force_curves"):
-            if GROUPS[part] in old:
-                name = str(nc[GROUPS[part]].getncattr("session")) if "session" in nc[GROUPS[part]].ncattrs() \
-                    else ""
-                if name:
-                    break
+    for part in ("curves", "force_curves"):
+        if GROUPS[part] in old:
+            name = str(group_attrs(path, GROUPS[part]).get("session", ""))
+            if name:
+                break
     name = "".join(c if c in _NAME_CHARS else "-" for c in name[:_NAME_MAX]).lstrip("._-")
     if not name or name in _RESERVED_NAMES:
         name = "session"
@@ -628,6 +629,8 @@ def store_status(path: str | os.PathLike[str]) -> StoreStatus:
     Only the root attributes are read.
     """
     path = Path(path)
+    if store_zarr.is_zarr_path(path):
+        return _zarr_status(path)
     if path.is_dir():
         return StoreStatus("directory", reason="it is a directory")
     if not path.exists():
@@ -636,6 +639,23 @@ def store_status(path: str | os.PathLike[str]) -> StoreStatus:
         attrs = _root_attrs(path)
     except (OSError, RuntimeError, ValueError) as exc:
         return StoreStatus("unreadable", reason=f"it is not a netCDF4 file ({exc})")
+    return _status_from_attrs(attrs, "netCDF file")
+
+
+def _zarr_status(path: Path) -> StoreStatus:
+    """:func:`store_status` of a zarr store path (a ``.zarr`` folder)."""
+    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return StoreStatus("absent")
+    if not path.is_dir():
+        return StoreStatus("unreadable", reason="a .zarr store must be a folder, and this is a file")
+    attrs = store_zarr.root_attrs(path)
+    if attrs is None:
+        return StoreStatus("foreign", reason="the folder is not a zarr store (no root zarr.json)")
+    return _status_from_attrs(attrs, "zarr store")
+
+
+def _status_from_attrs(attrs: Mapping[str, Any], what: str) -> StoreStatus:
+    """The status that a store's root attributes give (the mark, the schema)."""
     if attrs.get(STORE_MARK_ATTR) == STORE_MARK:
         try:
             version = int(attrs.get(SCHEMA_ATTR, 0))
@@ -647,8 +667,8 @@ def store_status(path: str | os.PathLike[str]) -> StoreStatus:
         return StoreStatus("store", version)
     if attrs.get("title") == _TITLE and STORE_MARK_ATTR not in attrs:
         return StoreStatus("legacy", 1)
-    return StoreStatus("foreign", reason=f"it is a netCDF file without the afmpipe mark (root attribute "
-                                         f"{STORE_MARK_ATTR}): another program's file")
+    return StoreStatus("foreign", reason=f"it is a {what} without the afmpipe mark (root attribute "
+                                         f"{STORE_MARK_ATTR}): another program's")
 
 
 def check_writable(path: str | os.PathLike[str], *, overwrite: bool = False) -> StoreStatus:
@@ -702,12 +722,15 @@ def _keep_backup(path: Path) -> Path:
 
     target = backup_path(path)
     try:
-        shutil.copy2(path, target)
-        with open(target, "rb+") as fh:
-            os.fsync(fh.fileno())
+        if path.is_dir():
+            shutil.copytree(path, target, symlinks=True)
+        else:
+            shutil.copy2(path, target)
+            with open(target, "rb+") as fh:
+                os.fsync(fh.fileno())
     except OSError as exc:
         with contextlib.suppress(OSError):
-            target.unlink()
+            shutil.rmtree(target, ignore_errors=True) if target.is_dir() else target.unlink()
         raise StoreError(f"cannot keep a backup of the file before overwriting it ({exc.strerror}); "
                          "nothing was written", path=path) from None
     return target
@@ -836,6 +859,9 @@ def write_groups(
     new = {_normalize_group(g): ds for g, ds in groups.items()}
     drop = tuple(_normalize_group(g) for g in remove)
     moved = {_normalize_group(a): _normalize_group(b) for a, b in (moves or {}).items()}
+    if store_zarr.is_zarr_path(path):
+        with store_lock(path):
+            return _write_zarr(path, new, prov, drop, moved, overwrite)
     with store_lock(path):
         old, backup, old_version = _open_existing(path, overwrite)
         nodes: dict[str, xr.Dataset] = {}
@@ -876,6 +902,31 @@ def write_groups(
                 f"writing the store failed ({exc}); the previous file is unchanged", path=path
             ) from exc
     _remove_stale_temporaries(path)
+    return backup
+
+
+def _write_zarr(path: Path, new: Mapping[str, xr.Dataset], prov: Mapping[str, str], drop: tuple[str, ...],
+                moved: Mapping[str, str], overwrite: bool) -> Path | None:
+    """:func:`write_groups` on a zarr store: only the written groups are written (each staged, then
+    swapped in; :mod:`afmpipe.core.store_zarr`), the root's attributes kept and the mark set."""
+    import shutil
+
+    status = check_writable(path, overwrite=overwrite)
+    backup = None
+    if status.kind != "absent" and not status.writable:
+        backup = _keep_backup(path)
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    attrs = dict(store_zarr.root_attrs(path) or {}) if status.writable else {}
+    attrs.setdefault("title", _TITLE)
+    attrs.setdefault("Conventions", "CF-1.10")
+    attrs[STORE_MARK_ATTR] = STORE_MARK
+    attrs[SCHEMA_ATTR] = SCHEMA_VERSION
+    prepared = {}
+    for g, ds in new.items():
+        ds = _prepare(ds)
+        ds.attrs.update({k: v for k, v in prov.items() if k not in ds.attrs or k == "written_utc"})
+        prepared[g] = ds
+    store_zarr.write_groups(path, prepared, root_attributes=attrs, remove=drop, moves=moved)
     return backup
 
 
@@ -934,13 +985,47 @@ def _existing(path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def _engine(path: Path) -> dict[str, Any]:
+    """How xarray opens the store: the netCDF4 engine, or zarr (never consolidated)."""
+    return dict(store_zarr.ENGINE_KWARGS) if store_zarr.is_zarr_path(path) else {"engine": "netcdf4"}
+
+
+def _plain_strings(ds: xr.Dataset) -> xr.Dataset:
+    """Variable-length strings as object arrays of ``str`` (zarr gives numpy's StringDType), so that a
+    group reads the same from either backend."""
+    import numpy as np
+    import xarray as xr
+
+    kinds = {k for k, v in ds.variables.items() if v.dtype.kind == "T"}
+    if not kinds:
+        return ds
+    ds = ds.copy()
+    for k in kinds:
+        var = ds.variables[k]
+        values = np.asarray(var.values).astype(object)
+        if k in ds.indexes:
+            ds = ds.assign_coords({k: (var.dims, values, var.attrs)})
+        else:
+            ds[k] = xr.Variable(var.dims, values, var.attrs)
+    return ds
+
+
+def _plain_tree(tree: xr.DataTree) -> xr.DataTree:
+    """:func:`_plain_strings` over every node of a tree."""
+    import xarray as xr
+
+    if not any(v.dtype.kind == "T" for n in tree.subtree for v in n.variables.values()):
+        return tree
+    return xr.DataTree.from_dict({n.path: _plain_strings(n.to_dataset(inherit=False)) for n in tree.subtree})
+
+
 def _with_tree(path: str | os.PathLike[str], use: Callable[[xr.DataTree], Any]) -> Any:
     """``use(tree)`` on the store opened lazily (decoded), then closed; read errors become StoreError."""
     import xarray as xr
 
     path = _existing(path)
     try:
-        with xr.open_datatree(path, engine="netcdf4") as tree:
+        with xr.open_datatree(path, **_engine(path)) as tree:
             return use(tree)
     except (OSError, ValueError, KeyError) as exc:
         raise StoreError(f"cannot read the store ({exc})", path=path) from None
@@ -964,7 +1049,7 @@ def open_store(path: str | os.PathLike[str]) -> xr.DataTree:
     StoreError
         If there is no store at ``path`` or it cannot be read.
     """
-    return _with_tree(path, lambda tree: tree.load())
+    return _with_tree(path, lambda tree: _plain_tree(tree.load()))
 
 
 def read_group(path: str | os.PathLike[str], group: str, session: str | None = None) -> xr.Dataset:
@@ -996,8 +1081,8 @@ def read_group(path: str | os.PathLike[str], group: str, session: str | None = N
     path = _existing(path)
     group = resolve_group(path, group, session)
     try:  # only this group is read and decoded, not the whole tree
-        with xr.open_dataset(path, group=group, engine="netcdf4") as ds:
-            return ds.load()
+        with xr.open_dataset(path, group=group, **_engine(path)) as ds:
+            return _plain_strings(ds.load())
     except (OSError, KeyError, ValueError):
         tree = open_store(path)  # absent group (or unreadable file: open_store says which)
     present = ", ".join(list_groups(tree)) or "none"
@@ -1044,7 +1129,7 @@ def read_groups(path: str | os.PathLike[str], groups: Iterable[str],
             except KeyError:
                 out[g] = None
                 continue
-            out[g] = ds.load() if (ds.data_vars or ds.coords) else None
+            out[g] = _plain_strings(ds.load()) if (ds.data_vars or ds.coords) else None
         return out
 
     return _with_tree(path, take)
