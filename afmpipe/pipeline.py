@@ -18,9 +18,10 @@ is killed at any point leaves the previous store exactly as it was. Every fault 
 (the manifest, a glob that matches nothing, a store path that is not an afmpipe store, a report
 folder that is a file) is found before any input file is read, and nothing is written.
 
-With ``scheduler`` the pull-off extraction runs on a Dask cluster, in chunks of whole files; the
-result is identical to the serial one because the extraction is per curve and the chunks are
-gathered back in order.
+With ``scheduler`` the curve files are read, and the pull-off forces extracted, on a Dask cluster in
+chunks of whole files; the result is identical to the serial one because reading is per file and the
+extraction per curve, and the chunks are gathered back in order. One writer (this process) writes the
+store.
 """
 
 from __future__ import annotations
@@ -412,7 +413,7 @@ def _write_session(store: Path, name: str, parts: Mapping[str, xr.Dataset], *,
 
 
 def _read_for_store(sess: Session, store: Path, *, strict: bool, on_reject, progress,
-                    overwrite: bool = False, replace: bool = False) -> IngestResult:
+                    overwrite: bool = False, replace: bool = False, scheduler: Any = None) -> IngestResult:
     """:func:`read_session`, taking over the curves of files already in the store's session (under its
     lock); the store is checked first (a foreign file is never read as one), and a stored session of
     the same name from other inputs refused (:func:`check_same_session`) before anything is written."""
@@ -421,7 +422,7 @@ def _read_for_store(sess: Session, store: Path, *, strict: bool, on_reject, prog
     reuse, fingerprint = stored_force_curves(store, sess.name) if status.writable and not replace \
         else (None, None)
     result = read_session(sess, strict=strict, reuse=reuse, reuse_fingerprint=fingerprint,
-                          on_reject=on_reject, progress=progress)
+                          on_reject=on_reject, progress=progress, scheduler=scheduler)
     if status.writable:
         check_same_session(store, sess.name, result.inputs, replace=replace)
     if status.version == 1:  # unmarked, or marked but its padded curves still carried over
@@ -924,7 +925,8 @@ def run(
     strict
         Stop at the first rejected file.
     scheduler
-        Run the pull-off extraction on Dask (``"local:N"`` or an address).
+        Read the curve files and extract the pull-off forces on Dask, in chunks of files
+        (``"local:N"``, an address or a ``distributed.Client``); the result is the serial one.
     fit_options
         Options of :func:`~afmpipe.humidity.fit_rh_law` (model, loss, f_sat, ...; None means "not
         given"); they override the session's values.
@@ -988,7 +990,7 @@ def _run_locked(sess: Session, store: Path, *, pulloff, strict, scheduler, fit_o
                 on_reject, progress, overwrite, replace) -> RunResult:
     """The steps of :func:`run` under the store's lock: compute every group, write them once."""
     read = _read_for_store(sess, store, strict=strict, on_reject=on_reject, progress=progress,
-                           overwrite=overwrite, replace=replace)
+                           overwrite=overwrite, replace=replace, scheduler=scheduler)
     fit_kwargs = {**fit_kwargs_from_session(sess), **_given(fit_options)}
     policy = sess.quality.replace(exclude_flags=exclude_flags,
                                   include_transitions=fit_kwargs.pop("include_transitions", None))

@@ -17,6 +17,7 @@ import stat
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import xarray as xr
@@ -232,38 +233,72 @@ def _curve_notes(ds: xr.Dataset, rel: str, warnings: RunWarnings) -> None:
             warnings.add(str(note), rel)
 
 
+def _read_one(rel: str, path: Path, group: FileGroup, sess: Session,
+              stored_shas: frozenset[str]) -> tuple[str, str | None, xr.Dataset | AfmpipeError | None]:
+    """One curve file: ``(rel, sha256 or None, its curves | its error | None to take it from the store)``.
+    Runs in a Dask worker too (no shared state)."""
+    why = _not_regular(path)
+    if why is not None:
+        return rel, None, _not_a_file(rel, why)
+    try:
+        sha = sha256_file(path)
+    except OSError as exc:
+        return rel, None, FormatError(f"cannot read the file ({exc.strerror})", path=rel)
+    if sha in stored_shas:
+        return rel, sha, None
+    try:
+        return rel, sha, read_curves(path, group, sess, relpath=rel)
+    except AfmpipeError as exc:
+        exc.path = rel if exc.path in (None, str(path)) else exc.path.replace(str(path), rel)
+        return rel, sha, exc
+
+
+def _read_chunk(chunk: list[tuple[str, Path, FileGroup]], sess: Session, stored_shas: frozenset[str]):
+    """:func:`_read_one` over a chunk of files (one Dask task)."""
+    return [_read_one(rel, path, group, sess, stored_shas) for rel, path, group in chunk]
+
+
+def _read_results(files: _Files, sess: Session, stored_shas: frozenset[str], progress: bool | None,
+                  scheduler: Any | None, files_per_chunk: int):
+    """:func:`_read_one` of every file, in file order: serially, or in chunks of files on Dask."""
+    if scheduler is None:
+        for rel, path, group in progress_iter(files, progress, desc="curves", unit="file"):
+            yield _read_one(rel, path, group, sess, stored_shas)
+        return
+    from .core.cluster import dask_client
+
+    chunks = [list(files[i:i + files_per_chunk]) for i in range(0, len(files), files_per_chunk)]
+    with dask_client(scheduler) as client:
+        futures = [client.submit(_read_chunk, c, sess, stored_shas, pure=False) for c in chunks]
+        for fut in futures:  # in order: the same Dataset as the serial read
+            yield from fut.result()
+
+
 def _read_curve_files(
     files: _Files,
     sess: Session,
     stored: dict[str, xr.Dataset],
     rejects: _Rejections,
     progress: bool | None,
+    scheduler: Any | None = None,
+    files_per_chunk: int = 16,
 ) -> _CurveRead:
-    """Every curve file, read or taken over from ``stored`` (sha256 -> curves), in file order."""
+    """Every curve file, read or taken over from ``stored`` (sha256 -> curves), in file order; with
+    ``scheduler``, read in chunks of ``files_per_chunk`` files across the Dask cluster's workers."""
     out = _CurveRead(curves=empty_curves())
     parts: list[xr.Dataset] = []
-    for rel, path, group in progress_iter(files, progress, desc="curves", unit="file"):
-        why = _not_regular(path)
-        if why is not None:
-            rejects.add(rel, _not_a_file(rel, why))
+    for rel, sha, got in _read_results(files, sess, frozenset(stored), progress, scheduler, files_per_chunk):
+        if sha is not None:
+            out.inputs[rel] = sha
+        if isinstance(got, AfmpipeError):
+            rejects.add(rel, got)
             continue
-        try:
-            sha = sha256_file(path)
-        except OSError as exc:
-            rejects.add(rel, FormatError(f"cannot read the file ({exc.strerror})", path=rel))
-            continue
-        out.inputs[rel] = sha
-        if sha in stored:
+        if got is None:
             part = stored[sha].copy()
             part["file"] = ("curve", np.full(part.sizes["curve"], rel, dtype=object))
             out.reused.append(rel)
         else:
-            try:
-                part = read_curves(path, group, sess, relpath=rel)
-            except AfmpipeError as exc:
-                exc.path = rel if exc.path in (None, str(path)) else exc.path.replace(str(path), rel)
-                rejects.add(rel, exc)
-                continue
+            part = got
         _curve_notes(part, rel, out.warnings)
         parts.append(part)
     if parts:
@@ -307,6 +342,7 @@ def read_session(
     reuse_fingerprint: str | None = None,
     on_reject: Callable[[AfmpipeError | str], None] | None = None,
     progress: bool | None = None,
+    scheduler: Any | None = None,
 ) -> IngestResult:
     """Read a session: every curve file and RH log, aligned to each other.
 
@@ -326,6 +362,9 @@ def read_session(
         Called with each rejected file's error as it happens (the CLI prints it).
     progress
         Show a progress bar (default: when stderr is a terminal).
+    scheduler
+        Read the curve files in chunks across a Dask cluster (``"local:N"``, an address or a
+        ``distributed.Client``); the result is the serial one (files gathered back in order).
 
     Returns
     -------
@@ -350,7 +389,7 @@ def read_session(
     if not sess.rh_logs:
         warnings.add("the manifest has no [[rh_logs]]: every curve is flagged no_rh", MANIFEST_NAME)
     rejects = _Rejections(on_reject, strict)
-    read = _read_curve_files(curve_files, sess, stored, rejects, progress)
+    read = _read_curve_files(curve_files, sess, stored, rejects, progress, scheduler)
     warnings.extend(read.warnings)
     inputs = read.inputs
     rh_log = _read_log_files(log_files, rejects, inputs, warnings)

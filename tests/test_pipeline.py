@@ -94,6 +94,28 @@ def test_dask_extraction_equals_serial(session):
         assert serial[v].equals(chunked[v]), v
 
 
+def test_dask_reading_and_run_equal_serial(session, tmp_path):
+    """The files read in chunks across workers give the serial Dataset, and a run on Dask the same store."""
+    from afmpipe.session import read_session
+
+    root, _ = session
+    distributed = pytest.importorskip("distributed")
+    serial = read_session(root, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None, silence_logs=40) as cluster:
+        with distributed.Client(cluster) as client:
+            chunked = read_session(root, progress=False, scheduler=client)
+            run(root, tmp_path / "d.nc", report=False, scheduler=client, progress=False)
+    assert serial.inputs == chunked.inputs
+    for v in serial.curves.variables:
+        assert serial.curves[v].equals(chunked.curves[v]), v
+    run(root, tmp_path / "s.nc", report=False, progress=False)
+    a, b = open_store(tmp_path / "s.nc"), open_store(tmp_path / "d.nc")
+    for g in _paths(root).values():
+        for v in a[g].data_vars:
+            assert a[g][v].equals(b[g][v]), (g, v)
+
+
 def test_cli_run_prints_headline(session, tmp_path, capsys):
     root, _ = session
     code = main(["run", str(root), "--store", str(tmp_path / "s.nc"), "--no-report"])
