@@ -8,7 +8,7 @@ from ..core.console import EXIT_OK
 from . import _options
 
 NAME = "bench"
-HELP = "benchmarks (speed against error): pulloff, ingest"
+HELP = "benchmarks (speed against error): pulloff, ingest, scale"
 DESCRIPTION = "Benchmarks that print tables and write them to a folder (processed/ by default)."
 
 
@@ -32,6 +32,24 @@ def _ingest_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeat", type=int, default=7, metavar="N",
                         help="alternating runs per file, the best kept (default: %(default)s)")
     _add_out(parser)
+
+
+def _scale_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quick", action="store_true", help="a smoke size (2 sessions x 30 curves)")
+    parser.add_argument("--sessions", type=int, metavar="N", help="sessions (default: 10)")
+    parser.add_argument("--curves", type=int, metavar="N", help="curves per session (default: 10000)")
+    parser.add_argument("--samples", type=int, metavar="N", help="samples a segment (default: 1024)")
+    _add_out(parser)
+
+
+def _run_scale(args: argparse.Namespace) -> int:
+    from ..bench import scale
+
+    size = dict(scale.QUICK if args.quick else scale.FULL)
+    given = {"n_sessions": args.sessions, "n_curves": args.curves, "n_samples": args.samples}
+    size.update({k: v for k, v in given.items() if v is not None})
+    scale.main(out_dir=args.out, **size)
+    return EXIT_OK
 
 
 def _run_pulloff(args: argparse.Namespace) -> int:
@@ -66,6 +84,14 @@ BENCHMARKS = {
         "writes bench_ingest.txt.",
         _ingest_arguments,
         _run_ingest,
+    ),
+    "scale": (
+        "a study of many sessions: run time, peak RSS, the cost of adding a session, netCDF and zarr",
+        "Sessions generated and run one after the other into one store, serially and on a 2-worker "
+        "LocalCluster, netCDF and zarr: wall time and peak RSS of ingest + extract + fit per session and "
+        "the store write of one more session; writes bench_scale.{txt,json}.",
+        _scale_arguments,
+        _run_scale,
     ),
 }
 
