@@ -229,3 +229,20 @@ def test_cli_session_options(two_sessions, tmp_path, capsys):
     assert sorted(set(table["session"])) == ["rough-a", "rough-b"]
     assert main(["report", "--store", str(store), "--session", "nope", "--out", str(tmp_path / "r")]) == 2
     assert "no session 'nope'" in capsys.readouterr().err
+
+
+def test_an_impact_sweep_on_zarr_is_its_own_group(two_sessions, tmp_path):
+    """On zarr a sweep is written as its own group: the sessions' files are not rewritten."""
+    from impact.cli import main as impact_main
+
+    (a, _), _ = two_sessions
+    store = tmp_path / "study.zarr"
+    run(a, store, report=False, progress=False)
+    before = _state(store)
+    assert impact_main(["sweep", "--store", str(store), "--name", "tiny", "--v0", "0.5,1",
+                        "--delta", "200 um", "--liquid", "M5", "--no-progress"]) == 0
+    after = _state(store)
+    assert {k: v for k, v in after.items() if k in before and not k == "zarr.json"} == \
+        {k: v for k, v in before.items() if k != "zarr.json"}
+    assert read_group(store, "/impact/tiny")["v3"].size == 2
+    assert afmpipe.open_study(store).names == ["rough-a"]
