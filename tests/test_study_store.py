@@ -229,6 +229,19 @@ def test_cli_session_options(two_sessions, tmp_path, capsys):
     assert sorted(set(table["session"])) == ["rough-a", "rough-b"]
     assert main(["report", "--store", str(store), "--session", "nope", "--out", str(tmp_path / "r")]) == 2
     assert "no session 'nope'" in capsys.readouterr().err
+    # the step verbs on one session leave the other exactly as it was
+    other = {g: _values(store, g) for g in session_groups("rough-a").values()}
+    assert main(["extract", "--store", str(store), "--session", "rough-b", "--min-snr", "7"]) == 0
+    assert main(["fit", "--store", str(store), "--name", "rough-b", "--n-boot", "20"]) == 0
+    assert "session rough-b" in capsys.readouterr().out
+    assert read_group(store, session_groups("rough-b")["curves"]).attrs["min_snr"] == 7.0
+    for g, vals in other.items():
+        _same(vals, _values(store, g))
+    curves_b = read_group(store, session_groups("rough-b")["curves"])
+    spec = f"{curves_b['file'].values[0]}:{int(curves_b['index_in_file'].values[0])}"
+    png = tmp_path / "one.png"
+    assert main(["show", str(store), spec, "--session", "rough-b", "--out", str(png)]) == 0
+    assert png.stat().st_size > 5000
 
 
 def test_an_impact_sweep_on_zarr_is_its_own_group(two_sessions, tmp_path):
