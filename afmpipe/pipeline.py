@@ -386,7 +386,7 @@ def _write_session(store: Path, name: str, parts: Mapping[str, xr.Dataset], *,
                    parameters: Mapping[str, Any] | None, inputs: Mapping[str, str] | None,
                    row: Callable[[Mapping[str, xr.Dataset | None]], dict[str, Any]] | None = None,
                    remove_parts: tuple[str, ...] = (), replace: bool = False,
-                   overwrite: bool = False) -> None:
+                   overwrite: bool = False, client: Any = None) -> None:
     """Write parts of one session (short name -> Dataset) and its row of the study's index, in one
     atomic write; an old one-session layout is moved under its session's name by the same write, and
     no other session is touched. ``replace`` drops the session's stored parts first."""
@@ -409,7 +409,7 @@ def _write_session(store: Path, name: str, parts: Mapping[str, xr.Dataset], *,
     if rows:
         groups[SESSIONS_GROUP] = _index_dataset(list(rows.values()))
     write_groups(store, groups, parameters=parameters, inputs=inputs, remove=remove, moves=moves,
-                 overwrite=overwrite)
+                 overwrite=overwrite, client=client)
 
 
 def _read_for_store(sess: Session, store: Path, *, strict: bool, on_reject, progress,
@@ -965,14 +965,24 @@ def run(
                "event_sigma": event_sigma}
     if report:
         _check_report_dir(Path(report_dir) if report_dir is not None else default_report_dir(store))
-    # held for the whole run: a second run on this store is refused before it does any work
-    with store_lock(store):
+    # held for the whole run: a second run on this store is refused before it does any work; one Dask
+    # client for the whole run (reading, extraction and, on zarr, the workers' region writes)
+    with store_lock(store), _client(scheduler) as scheduler:
         result = _run_locked(sess, store, pulloff=pulloff, strict=strict, scheduler=scheduler,
                              fit_options=fit_options, exclude_flags=exclude_flags, on_reject=on_reject,
                              progress=progress, overwrite=overwrite, replace=replace)
     if report:
         result.report = _write_report(store, report_dir, f"afmpipe report: {sess.name}", sess.name).html
     return result
+
+
+def _client(scheduler: str | Any | None):
+    """A context giving the run's one ``distributed.Client`` (None: serial)."""
+    if scheduler is None:
+        return nullcontext(None)
+    from .core.cluster import dask_client
+
+    return dask_client(scheduler)
 
 
 def _check_report_dir(out: Path) -> None:
@@ -1017,5 +1027,5 @@ def _run_locked(sess: Session, store: Path, *, pulloff, strict, scheduler, fit_o
     params = step_record(sess.parameters(), **_pulloff_settings(curves))
     _write_session(store, sess.name, parts, parameters=params, inputs=read.inputs,
                    row=_row_from(sess.name, sess.parameters()), remove_parts=remove, replace=replace,
-                   overwrite=overwrite)
+                   overwrite=overwrite, client=scheduler)
     return RunResult(ingest=read, curves=curves, law=law, law_error=law_error, store=store)

@@ -259,3 +259,36 @@ def test_an_impact_sweep_on_zarr_is_its_own_group(two_sessions, tmp_path):
         {k: v for k, v in before.items() if k != "zarr.json"}
     assert read_group(store, "/impact/tiny")["v3"].size == 2
     assert afmpipe.open_study(store).names == ["rough-a"]
+
+
+def test_on_zarr_dask_workers_write_the_force_curves_regions(two_sessions, tmp_path, monkeypatch):
+    """run on Dask into a zarr store: the workers write the long force-curve arrays region by region (each
+    region its own zarr chunks); the stored values are the serial run's."""
+    distributed = pytest.importorskip("distributed")
+    import zarr
+
+    from afmpipe.core import store_zarr
+
+    (a, _), _ = two_sessions
+    monkeypatch.setattr(store_zarr, "REGION_SAMPLES", 1000)
+    computed = []
+    real = distributed.Client.compute
+
+    def counting(self, *args, **kwargs):
+        computed.append(1)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(distributed.Client, "compute", counting)
+    serial, parallel = tmp_path / "s.zarr", tmp_path / "d.zarr"
+    run(a, serial, report=False, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None, silence_logs=40) as cluster:
+        with distributed.Client(cluster) as client:
+            run(a, parallel, report=False, progress=False, scheduler=client)
+    assert computed  # the staged group was computed (written) on the cluster
+    g = session_groups("rough-a")["force_curves"]
+    arr = zarr.open_array(str(parallel / g.strip("/") / "force"), mode="r")
+    assert arr.shape[0] > 1000 and arr.chunks[0] == 1000  # regions of 1000 samples
+    ds_s, ds_d = read_group(serial, g), read_group(parallel, g)
+    for v in ds_s.data_vars:
+        assert ds_s[v].equals(ds_d[v]), v

@@ -815,6 +815,7 @@ def write_groups(
     remove: tuple[str, ...] = (),
     moves: Mapping[str, str] | None = None,
     overwrite: bool = False,
+    client: Any = None,
 ) -> Path | None:
     """Write (replace) several groups at once, atomically, leaving all others as they were.
 
@@ -833,6 +834,9 @@ def write_groups(
     overwrite
         Replace a file at ``path`` that is not an afmpipe store (another program's, or of a newer
         schema): it is first copied to :func:`backup_path`, then a new store is written over it.
+    client
+        A ``distributed.Client``: on zarr its workers write the regions of long groups (the force
+        curves) directly (:mod:`afmpipe.core.store_zarr`); ignored for the netCDF file (one writer).
 
     Returns
     -------
@@ -861,7 +865,7 @@ def write_groups(
     moved = {_normalize_group(a): _normalize_group(b) for a, b in (moves or {}).items()}
     if store_zarr.is_zarr_path(path):
         with store_lock(path):
-            return _write_zarr(path, new, prov, drop, moved, overwrite)
+            return _write_zarr(path, new, prov, drop, moved, overwrite, client)
     with store_lock(path):
         old, backup, old_version = _open_existing(path, overwrite)
         nodes: dict[str, xr.Dataset] = {}
@@ -906,7 +910,7 @@ def write_groups(
 
 
 def _write_zarr(path: Path, new: Mapping[str, xr.Dataset], prov: Mapping[str, str], drop: tuple[str, ...],
-                moved: Mapping[str, str], overwrite: bool) -> Path | None:
+                moved: Mapping[str, str], overwrite: bool, client: Any = None) -> Path | None:
     """:func:`write_groups` on a zarr store: only the written groups are written (each staged, then
     swapped in; :mod:`afmpipe.core.store_zarr`), the root's attributes kept and the mark set."""
     import shutil
@@ -926,7 +930,7 @@ def _write_zarr(path: Path, new: Mapping[str, xr.Dataset], prov: Mapping[str, st
         ds = _prepare(ds)
         ds.attrs.update({k: v for k, v in prov.items() if k not in ds.attrs or k == "written_utc"})
         prepared[g] = ds
-    store_zarr.write_groups(path, prepared, root_attributes=attrs, remove=drop, moves=moved)
+    store_zarr.write_groups(path, prepared, root_attributes=attrs, remove=drop, moves=moved, client=client)
     return backup
 
 

@@ -246,9 +246,24 @@ def _prepare_for_zarr(ds: xr.Dataset) -> xr.Dataset:
     return ds
 
 
-def _stage(ds: xr.Dataset, staging: Path) -> None:
-    """Write one group's Dataset as a standalone zarr group (arrays and metadata) at ``staging``."""
-    ds.to_zarr(staging, mode="w", consolidated=False, zarr_format=3)
+#: Samples per zarr chunk (and Dask task) of a group's long axes when Dask workers write it.
+REGION_SAMPLES = 1 << 20
+
+
+def _stage(ds: xr.Dataset, staging: Path, client: Any = None) -> None:
+    """Write one group's Dataset as a standalone zarr group (arrays and metadata) at ``staging``; with a
+    ``distributed.Client``, a group with a long axis (the force curves' ``sample``) is split into regions
+    of :data:`REGION_SAMPLES` that the workers write in parallel, each its own zarr chunks."""
+    long = {d: REGION_SAMPLES for d, n in ds.sizes.items() if n > REGION_SAMPLES}
+    if client is not None and long:
+        ds = ds.copy()
+        for name, var in list(ds.data_vars.items()):  # only the long numeric arrays become regions
+            if set(var.dims) & set(long) and var.dtype.kind in "fiub":
+                ds[name] = var.chunk({d: c for d, c in long.items() if d in var.dims})
+        delayed = ds.to_zarr(staging, mode="w", consolidated=False, zarr_format=3, compute=False)
+        client.compute(delayed).result()
+    else:
+        ds.to_zarr(staging, mode="w", consolidated=False, zarr_format=3)
     for root, _, files in os.walk(staging):  # durable before the swap
         for name in files:
             with open(os.path.join(root, name), "rb") as fh:
@@ -256,9 +271,12 @@ def _stage(ds: xr.Dataset, staging: Path) -> None:
 
 
 def write_groups(path: Path, groups: Mapping[str, xr.Dataset], *, root_attributes: Mapping[str, Any],
-                 remove: tuple[str, ...] = (), moves: Mapping[str, str] | None = None) -> None:
+                 remove: tuple[str, ...] = (), moves: Mapping[str, str] | None = None,
+                 client: Any = None) -> None:
     """Write (replace) ``groups`` (already prepared, provenance set), remove and move groups, set the
-    root's attributes; every other group is left as it is on disk. Call under the store's lock.
+    root's attributes; every other group is left as it is on disk. Call under the store's lock. With
+    ``client`` (a ``distributed.Client``) the workers write the regions of long groups (:func:`_stage`)
+    into the staging folder; this process alone swaps them into the store.
 
     Raises
     ------
@@ -274,7 +292,7 @@ def write_groups(path: Path, groups: Mapping[str, xr.Dataset], *, root_attribute
         for g, ds in groups.items():
             write_id = uuid.uuid4().hex
             staging = staging_root / write_id
-            _stage(_prepare_for_zarr(ds).assign_attrs({WRITE_ID_ATTR: write_id}), staging)
+            _stage(_prepare_for_zarr(ds).assign_attrs({WRITE_ID_ATTR: write_id}), staging, client)
             ops.append({"op": "replace", "group": g, "staging": str(staging), "id": write_id})
     except Exception as exc:
         shutil.rmtree(staging_root, ignore_errors=True)
