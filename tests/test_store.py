@@ -533,8 +533,8 @@ from afmpipe.core import store, store_zarr
 path, when = sys.argv[1], sys.argv[2]
 if when == "staging":
     real_stage = store_zarr._stage
-    def dying_stage(ds, staging):
-        real_stage(ds, staging)
+    def dying_stage(ds, staging, client=None):
+        real_stage(ds, staging, client)
         os.kill(os.getpid(), signal.SIGKILL)
     store_zarr._stage = dying_stage
 else:
