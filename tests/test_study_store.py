@@ -292,3 +292,11 @@ def test_on_zarr_dask_workers_write_the_force_curves_regions(two_sessions, tmp_p
     ds_s, ds_d = read_group(serial, g), read_group(parallel, g)
     for v in ds_s.data_vars:
         assert ds_s[v].equals(ds_d[v]), v
+
+
+def test_the_cli_says_once_that_it_reads_the_old_layout(two_sessions, tmp_path, capsys):
+    old, _ = _legacy_store(two_sessions, tmp_path)
+    assert main(["info", str(old)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    said = [line for line in err if "old one-session layout" in line]
+    assert len(said) == 1 and said[0].startswith("afmpipe: warning: ") and "'rough-a'" in said[0]

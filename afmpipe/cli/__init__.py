@@ -15,7 +15,9 @@ Exit codes (:mod:`afmpipe.core.console`): 0 success; 1 the run finished but some
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import warnings
 from collections.abc import Sequence
 
 from ..core import __version__
@@ -45,8 +47,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``afmpipe``."""
-    return run_cli(build_parser(), argv, "afmpipe")
+    """Entry point of ``afmpipe``. afmpipe's own warnings (the old store layout read, ...) are printed as
+    one ``afmpipe: warning:`` line each, like the run's other warnings."""
+    with warnings.catch_warnings():
+        original = warnings.showwarning
+        here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, UserWarning) and os.path.abspath(filename).startswith(here):
+                print(f"afmpipe: warning: {' '.join(str(message).split())}", file=sys.stderr)
+            else:
+                original(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        return run_cli(build_parser(), argv, "afmpipe")
 
 
 if __name__ == "__main__":
