@@ -14,7 +14,7 @@ cf_xarray = pytest.importorskip("cf_xarray")
 pint_xarray = pytest.importorskip("pint_xarray")
 
 from afmpipe.core import cf  # noqa: E402
-from afmpipe.core.store import GROUPS, software_version, write_group  # noqa: E402
+from afmpipe.core.store import session_groups, software_version, write_group  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +41,12 @@ def raw(store):
         return t.load()
 
 
+def _g(tree, part: str) -> str:
+    """The group path of ``part`` of the store's one session (the run wrote one)."""
+    (name,) = [n for n, node in tree["quasi_static"].children.items() if "curves" in node.children]
+    return session_groups(name)[part]
+
+
 def _groups(tree):
     return [n.path for n in tree.subtree if n.path != "/" and n.to_dataset(inherit=False).variables]
 
@@ -52,7 +58,7 @@ def test_root_conventions_and_one_history_line_per_write(tree, store):
     assert len(lines) == 2  # the run's one write, then the sweep's
     stamp = r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ"
     assert re.fullmatch(rf"{stamp} afmpipe {re.escape(software_version())}: Python API: wrote .*", lines[0])
-    assert GROUPS["curves"] in lines[0] and GROUPS["rh_law"] in lines[0]
+    assert _g(tree, "curves") in lines[0] and _g(tree, "rh_law") in lines[0]
     assert lines[1].endswith("wrote /impact/tiny")
 
 
@@ -66,11 +72,11 @@ def test_history_appends_and_keeps_other_groups(store, tmp_path):
     path = tmp_path / "s.nc"
     shutil.copy(store, path)
     before = xr.open_datatree(path, decode_cf=False).load()
-    write_group(path, "/quasi_static/warnings", xr.Dataset({"message": ("warning", ["w"])}))
+    write_group(path, _g(before, "warnings"), xr.Dataset({"message": ("warning", ["w"])}))
     after = xr.open_datatree(path, decode_cf=False).load()
     assert after.attrs["history"].startswith(before.attrs["history"] + "\n")
     assert len(after.attrs["history"].splitlines()) == 3
-    curves = GROUPS["curves"]
+    curves = _g(before, "curves")
     xr.testing.assert_identical(after[curves].to_dataset(), before[curves].to_dataset())
 
 
@@ -96,17 +102,17 @@ def test_every_stored_variable_is_in_the_table(raw):
 
 
 def test_strings_and_flags_have_unit_one_and_times_their_encoding(raw, tree):
-    c = raw["quasi_static/curves"]
+    c = raw[_g(raw, "curves")]
     assert c["file"].attrs["units"] == "1" and c["excluded_reason"].attrs["units"] == "1"
     assert c["quality"].attrs["units"] == "1" and "flag_masks" in c["quality"].attrs
     assert c["time"].attrs["units"].startswith("nanoseconds since 1970-01-01")
-    assert tree["quasi_static/curves"]["time"].dtype.kind == "M"  # decoded as times
+    assert tree[_g(tree, "curves")]["time"].dtype.kind == "M"  # decoded as times
 
 
 # --------------------------------------------------------------------------------- cf_xarray finds it
 @pytest.mark.parametrize("group", ["curves", "rh_log"])
 def test_standard_names_found_by_cf_xarray(tree, group):
-    ds = tree[GROUPS[group]].to_dataset()
+    ds = tree[_g(tree, group)].to_dataset()
     assert ds.cf["relative_humidity"].name == "rh"
     assert ds.cf["air_temperature"].name == "temperature"
     assert ds.cf["time"].name == "time"
@@ -116,7 +122,7 @@ def test_standard_names_found_by_cf_xarray(tree, group):
 def test_bit_flags_decoded_by_cf_xarray(tree):
     from afmpipe.curves import QUALITY_FLAGS
 
-    q = tree[GROUPS["curves"]].to_dataset()["quality"]
+    q = tree[_g(tree, "curves")].to_dataset()["quality"]
     decoded = q.cf.flags
     assert set(decoded.data_vars) == set(QUALITY_FLAGS)
     bits = q.values.astype(np.int64)
@@ -131,7 +137,7 @@ def test_bit_flags_decoded_by_cf_xarray(tree):
     ("rh_law", "used", "used", "unused"),
 ])
 def test_boolean_flags_decoded_by_cf_xarray(tree, group, name, true, false):
-    var = tree[GROUPS[group]].to_dataset()[name]
+    var = tree[_g(tree, group)].to_dataset()[name]
     values = var.values.astype(bool)
     np.testing.assert_array_equal((var.cf == true).values, values)
     np.testing.assert_array_equal((var.cf == false).values, ~values)
@@ -146,7 +152,7 @@ def test_impact_outcome_flags_decoded(tree):
 
 # ------------------------------------------------------------------------------------ the curve label
 def test_curve_coordinate_selects_a_file_and_index(tree):
-    ds = tree[GROUPS["curves"]].to_dataset()
+    ds = tree[_g(tree, "curves")].to_dataset()
     assert {"curve", "file", "index_in_file"} <= set(ds.coords)
     i = 7
     label = f"{ds.file.values[i]}:{int(ds.index_in_file.values[i])}"
@@ -162,14 +168,14 @@ def test_curve_coordinate_selects_a_file_and_index(tree):
 
 def test_labels_follow_the_raw_curves(tree):
     """The raw curves keep a plain dimension (ingest recombines them), in the same order as the labels."""
-    c, fc = (tree[GROUPS[g]].to_dataset() for g in ("curves", "force_curves"))
+    c, fc = (tree[_g(tree, g)].to_dataset() for g in ("curves", "force_curves"))
     assert "curve" not in fc.coords
     labels = [f"{f}:{int(i)}" for f, i in zip(fc.file.values, fc.index_in_file.values, strict=True)]
     np.testing.assert_array_equal(c.curve.values, labels)
 
 
 def test_no_duplicated_time(tree):
-    c, fc = (tree[GROUPS[g]].to_dataset() for g in ("curves", "force_curves"))
+    c, fc = (tree[_g(tree, g)].to_dataset() for g in ("curves", "force_curves"))
     assert "acquired" not in c.variables and "time" in c.variables
     np.testing.assert_array_equal(c.time.values, fc.acquired.values)  # the raw curves keep theirs
 
@@ -183,7 +189,7 @@ def test_conform_keeps_acquired_when_it_differs():
 # -------------------------------------------------------------------------------------- pint-xarray
 @pytest.mark.parametrize("group", ["curves", "rh_log", "rh_law", "force_curves", "impact"])
 def test_pint_xarray_round_trip(tree, group):
-    ds = tree["impact/tiny" if group == "impact" else GROUPS[group]].to_dataset()
+    ds = tree["impact/tiny" if group == "impact" else _g(tree, group)].to_dataset()
     q = ds.pint.quantify()
     ureg = pint_xarray.unit_registry
     if group == "curves":

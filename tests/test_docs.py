@@ -105,11 +105,11 @@ def test_cli_page_lists_every_subcommand_and_option(afmdocs, prog):
 
 # ---------------------------------------------------------------------------------------------- store
 def test_store_page_lists_every_variable_with_its_units(afmdocs):
-    from afmpipe.core import cf, store
+    from afmpipe.core import cf
 
     text = afmdocs.store_rst()
     for kind, table in cf.VARIABLES.items():
-        path = store.GROUPS.get(kind, f"{store.IMPACT_ROOT}/<name>")
+        path = afmdocs.group_paths()[kind]
         body = _section(text, f"``{path}``")
         for name, var in table.items():
             row = body.split(f"* - ``{name}``", 1)

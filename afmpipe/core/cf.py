@@ -36,8 +36,8 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import xarray as xr
 
-__all__ = ["CONVENTIONS", "Var", "VARIABLES", "DUPLICATES", "group_kind", "conform", "conform_store",
-           "history_line"]
+__all__ = ["CONVENTIONS", "Var", "VARIABLES", "DUPLICATES", "group_kind", "variable", "conform",
+           "conform_store", "history_line"]
 
 #: The conventions the store follows (the root's ``Conventions``).
 CONVENTIONS = "CF-1.10"
@@ -193,6 +193,59 @@ VARIABLES: Mapping[str, Mapping[str, Var]] = MappingProxyType({
         "file": _v("file concerned, relative to the session folder ('' for the run)"),
         "detail": _v("the value concerned ('' for none)"),
     }),
+    "sessions": MappingProxyType({  # the study's index (/quasi_static/sessions)
+        "session": _v("session name (its group under /quasi_static)"),
+        "probe_material": _v("probe material"),
+        "probe_diameter": _v("probe (particle) diameter", "m"),
+        "sample_material": _v("sample material"),
+        "roughness_rms": _v("sample RMS roughness R_q (manifest)", "m"),
+        "temperature": _v("session temperature (manifest)", "K", "air_temperature"),
+        "liquid": _v("condensing liquid"),
+        "n_curves": _v("curves of the session"),
+        "n_usable": _v("curves the quality policy admits to the fit"),
+        "rh_c_fit": _v("fitted critical RH", "percent", "relative_humidity"),
+        "rh_c_ci_low": _v("fitted critical RH, bootstrap interval, low", "percent", "relative_humidity"),
+        "rh_c_ci_high": _v("fitted critical RH, bootstrap interval, high", "percent", "relative_humidity"),
+        "rh_c_kelvin": _v("Kelvin-predicted critical RH (factor 2)", "percent", "relative_humidity"),
+        "model": _v("chosen model of the session's fit"),
+        "written_utc": _v("when the session was written (UTC, ISO 8601)"),
+    }),
+    "study": MappingProxyType({  # the Kelvin test across sessions (/quasi_static/study)
+        "session": _v("session name (its group under /quasi_static)"),
+        "liquid": _v("condensing liquid"),
+        "model": _v("chosen model of the session's fit"),
+        "roughness_rms": _v("sample RMS roughness R_q (manifest)", "m"),
+        "roughness_rms_low": _v("R_q minus its assumed relative uncertainty", "m"),
+        "roughness_rms_high": _v("R_q plus its assumed relative uncertainty", "m"),
+        "temperature": _v("temperature of the session's fit", "K", "air_temperature"),
+        "temperature_low": _v("measured temperature, 5th percentile (usable curves)", "K", "air_temperature"),
+        "temperature_high": _v("measured temperature, 95th percentile (usable curves)", "K",
+                               "air_temperature"),
+        "rh_c_fit": _v("fitted critical RH (NaN: no second regime in the data)", "percent",
+                       "relative_humidity"),
+        "rh_c_ci_low": _v("fitted critical RH, interval low", "percent", "relative_humidity"),
+        "rh_c_ci_high": _v("fitted critical RH, interval high", "percent", "relative_humidity"),
+        "rh_max_used": _v("highest RH among the curves the fit used", "percent", "relative_humidity"),
+        "rh_c_kelvin_factor2": _v("Kelvin critical RH, spherical meniscus (factor 2, paper Eq. 5)",
+                                  "percent", "relative_humidity"),
+        "rh_c_kelvin_factor2_low": _v("Kelvin critical RH (factor 2) at R_q low, T low", "percent",
+                                      "relative_humidity"),
+        "rh_c_kelvin_factor2_high": _v("Kelvin critical RH (factor 2) at R_q high, T high", "percent",
+                                       "relative_humidity"),
+        "rh_c_kelvin_no_factor2": _v("Kelvin critical RH, cylindrical meniscus (no factor 2)", "percent",
+                                     "relative_humidity"),
+        "rh_c_kelvin_no_factor2_low": _v("Kelvin critical RH (no factor 2) at R_q low, T low", "percent",
+                                         "relative_humidity"),
+        "rh_c_kelvin_no_factor2_high": _v("Kelvin critical RH (no factor 2) at R_q high, T high", "percent",
+                                          "relative_humidity"),
+        "verdict_factor2": _v("the fit against the factor-2 prediction (consistent, fit below/above...)"),
+        "verdict_no_factor2": _v("the fit against the no-factor-2 prediction"),
+        "probe_diameter": _v("probe (particle) diameter d", "m"),
+        "surface_tension": _v("surface tension gamma of the fit", "N/m"),
+        "f_sat": _v("fitted saturation force (NaN: not in the chosen model)", "N"),
+        "f_sat_pi_gamma_d": _v("pi gamma d (the paper's equal-sphere form)", "N"),
+        "f_sat_4_pi_gamma_r": _v("4 pi gamma R (sphere-plate, complete wetting)", "N"),
+    }),
     "impact": MappingProxyType({
         "v1": _v("velocity at the wall, end of stage I (up positive)", "m/s"),
         "v2": _v("velocity after the dry bounce, stage II", "m/s"),
@@ -241,6 +294,15 @@ def group_kind(path: str) -> str | None:
     if parts and parts[-1] in VARIABLES and parts[-1] != "impact":
         return parts[-1]
     return None
+
+
+def variable(kind: str, name: str) -> Var | None:
+    """The table's entry of variable ``name`` in a group of ``kind`` (a key of :data:`VARIABLES`).
+
+    >>> variable("study", "f_sat_stderr").units
+    'N'
+    """
+    return _table_entry(VARIABLES.get(kind, {}), name)
 
 
 def _table_entry(table: Mapping[str, Var], name: str) -> Var | None:

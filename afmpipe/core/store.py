@@ -1,14 +1,24 @@
 """The study store: one netCDF4 file, read as an :class:`xarray.DataTree`.
 
-Groups (written by the steps that own them; :data:`GROUPS` is the one table of their paths)::
+A study holds many sessions side by side. Groups (written by the steps that own them;
+:func:`session_groups` is the one table of a session's paths)::
 
-    /quasi_static/force_curves   raw curves (compressed)
-    /quasi_static/curves         one row per curve: f_crit, rh, plateau, quality...
-    /quasi_static/rh_log         the cleaned RH/T log
-    /quasi_static/rh_law         the fitted humidity law
-    /quasi_static/rejected       files that could not be read, and why
-    /quasi_static/warnings       what was unusual in the run (used as given), and where
-    /impact/<name>               one impact sweep each (:func:`impact_group`)
+    /quasi_static/sessions                 the study's index: one row per session (SESSIONS_GROUP)
+    /quasi_static/study                    the Kelvin test across sessions (afmpipe study)
+    /quasi_static/<session>/force_curves   raw curves (compressed)
+    /quasi_static/<session>/curves         one row per curve: f_crit, rh, plateau, quality...
+    /quasi_static/<session>/rh_log         the cleaned RH/T log
+    /quasi_static/<session>/rh_law         the fitted humidity law
+    /quasi_static/<session>/rejected       files that could not be read, and why
+    /quasi_static/<session>/warnings       what was unusual in the run (used as given), and where
+    /impact/<name>                         one impact sweep each (:func:`impact_group`)
+
+:data:`GROUPS` names the parts of one session by their session-less paths (``/quasi_static/curves``),
+the layout stores had before sessions (schema 2). :func:`read_group` and :func:`read_groups` take such
+a path as "that part of the only session" (:func:`resolve_group`), so code written for one session
+keeps working on a store that holds one; with several sessions a session must be named. A store of
+the old layout is read as one session (named from its curves' ``session`` attribute), with one
+warning; it is migrated to the new layout only by a write (:func:`migration_moves`).
 
 Guarantees
 ----------
@@ -51,6 +61,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
+from . import store_zarr
 from .cf import conform_store
 from .errors import StoreError, StoreLockedError
 from .lock import store_lock
@@ -69,6 +80,20 @@ __all__ = [
     "check_writable",
     "backup_path",
     "GROUPS",
+    "QUASI_STATIC",
+    "SESSION_PARTS",
+    "SESSIONS_GROUP",
+    "STUDY_GROUP",
+    "check_session_name",
+    "session_group",
+    "session_groups",
+    "group_paths",
+    "group_attrs",
+    "stored_sessions",
+    "legacy_session",
+    "resolve_session",
+    "resolve_group",
+    "migration_moves",
     "IMPACT_ROOT",
     "PROVENANCE_KEYS",
     "impact_group",
@@ -100,6 +125,18 @@ GROUPS: Mapping[str, str] = MappingProxyType(
         "warnings": "/quasi_static/warnings",
     }
 )
+
+#: The parent of every quasi-static group.
+QUASI_STATIC = "/quasi_static"
+#: The groups of one session, in the order they are listed.
+SESSION_PARTS = tuple(GROUPS)
+#: The study's index of sessions (dim ``session``) and the Kelvin test across them.
+SESSIONS_GROUP = f"{QUASI_STATIC}/sessions"
+STUDY_GROUP = f"{QUASI_STATIC}/study"
+#: Names a session cannot take: they are groups of the study itself (or of the old layout).
+_RESERVED_NAMES = frozenset({*SESSION_PARTS, "sessions", "study"})
+_NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_.-")
+_NAME_MAX = 64
 
 #: The root attribute that marks a file as an afmpipe store, and its value.
 STORE_MARK_ATTR = "afmpipe_store"
@@ -134,6 +171,230 @@ def impact_group(name: str) -> str:
     if not clean:
         raise StoreError("an impact sweep needs a name", key="--name", hint="e.g. --name paper")
     return f"{IMPACT_ROOT}/{clean}"
+
+
+def check_session_name(name: str) -> str:
+    """A session name checked as a store group name: 1-64 letters, digits, ``_``, ``.``, ``-``, starting
+    with a letter or digit, and not the name of a group of the study itself (:data:`SESSION_PARTS`,
+    ``sessions``, ``study``). The check is linear in the name's length.
+
+    >>> check_session_name("sio2-glass_2024.03")
+    'sio2-glass_2024.03'
+
+    Raises
+    ------
+    StoreError
+        Naming the manifest key ``[session] name`` and what is wrong.
+    """
+    text = str(name)
+    why = ""
+    if not text:
+        why = "it is empty"
+    elif len(text) > _NAME_MAX:
+        why = f"it is longer than {_NAME_MAX} characters"
+    elif not set(text) <= _NAME_CHARS:
+        why = "only letters, digits, '_', '.' and '-' can name a store group"
+    elif text[0] in "._-":
+        why = "it must start with a letter or a digit"
+    elif text in _RESERVED_NAMES:
+        why = "it is the name of one of the study's own groups"
+    if why:
+        shown = text if len(text) <= _NAME_MAX else text[:_NAME_MAX] + "..."
+        raise StoreError(f"the session name {shown!r} cannot name a store group: {why}",
+                         key="[session] name", hint='set [session] name in session.toml, e.g. '
+                                                    'name = "sio2-glass-2024-03-01"')
+    return text
+
+
+def session_groups(session: str) -> dict[str, str]:
+    """The group paths of one session's parts: short name -> ``/quasi_static/<session>/<part>``.
+
+    >>> session_groups("demo")["curves"]
+    '/quasi_static/demo/curves'
+    """
+    name = check_session_name(session)
+    return {part: f"{QUASI_STATIC}/{name}/{part}" for part in SESSION_PARTS}
+
+
+def session_group(session: str, part: str) -> str:
+    """The group path of one part (:data:`SESSION_PARTS`) of a session."""
+    if part not in SESSION_PARTS:
+        raise StoreError(f"no session group {part!r}", hint=f"one of {', '.join(SESSION_PARTS)}")
+    return session_groups(session)[part]
+
+
+def group_paths(path: str | os.PathLike[str]) -> list[str]:
+    """Paths of the groups of the store that hold variables; only the metadata is read.
+
+    Raises
+    ------
+    StoreError
+        If there is no store at ``path`` or it cannot be read.
+    """
+    import netCDF4
+
+    path = _existing(path)
+    if store_zarr.is_zarr_path(path):
+        return store_zarr.group_paths(path)
+    out: list[str] = []
+
+    def walk(group: Any, prefix: str) -> None:
+        for name, child in group.groups.items():
+            here = f"{prefix}/{name}"
+            if child.variables:
+                out.append(here)
+            walk(child, here)
+
+    try:
+        with netCDF4.Dataset(path, "r") as nc:
+            walk(nc, "")
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise StoreError(f"cannot read the store ({exc})", path=path) from None
+    return sorted(out)
+
+
+def group_attrs(path: str | os.PathLike[str], group: str) -> dict[str, Any]:
+    """The attributes of one group (only the metadata is read); empty for an absent group."""
+    import netCDF4
+
+    path = _existing(path)
+    if store_zarr.is_zarr_path(path):
+        return store_zarr.group_attrs(path, _normalize_group(group))
+    try:
+        with netCDF4.Dataset(path, "r") as nc:
+            node = nc[_normalize_group(group)]
+            return {k: node.getncattr(k) for k in node.ncattrs()}
+    except (IndexError, KeyError):
+        return {}
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise StoreError(f"cannot read the store ({exc})", path=path) from None
+
+
+def stored_sessions(paths: Iterable[str]) -> list[str]:
+    """The sessions of the new layout among group ``paths`` (a ``/quasi_static/<name>/<part>`` each).
+
+    >>> stored_sessions(["/quasi_static/a/curves", "/quasi_static/a/rh_log", "/quasi_static/sessions"])
+    ['a']
+    """
+    names = set()
+    for p in paths:
+        parts = p.strip("/").split("/")
+        if len(parts) == 3 and parts[0] == QUASI_STATIC.strip("/") and parts[2] in SESSION_PARTS:
+            names.add(parts[1])
+    return sorted(names)
+
+
+def _legacy_paths(paths: Iterable[str]) -> list[str]:
+    """The groups of the old one-session layout (``/quasi_static/<part>``) among ``paths``."""
+    return [p for p in paths if p in GROUPS.values()]
+
+
+#: Stores whose old layout this process has already said it reads (say so once per store).
+_LEGACY_WARNED: set[str] = set()
+
+
+def legacy_session(path: str | os.PathLike[str], paths: Iterable[str] | None = None) -> str | None:
+    """The name under which a store of the old one-session layout is read, or None for a store of the
+    new layout. The name is the ``session`` attribute of its curves (made a valid group name), else
+    ``"session"``. Warns once per store (:class:`UserWarning`) that the old layout is read as one session.
+    """
+    import warnings
+
+    path = Path(path)
+    paths = group_paths(path) if paths is None else list(paths)
+    old = _legacy_paths(paths)
+    if not old:
+        return None
+    name = ""
+    for part in ("curves", "force_curves"):
+        if GROUPS[part] in old:
+            name = str(group_attrs(path, GROUPS[part]).get("session", ""))
+            if name:
+                break
+    name = "".join(c if c in _NAME_CHARS else "-" for c in name[:_NAME_MAX]).lstrip("._-")
+    if not name or name in _RESERVED_NAMES:
+        name = "session"
+    key = str(path.resolve())
+    if key not in _LEGACY_WARNED:
+        _LEGACY_WARNED.add(key)
+        warnings.warn(f"{path}: a store of the old one-session layout (/quasi_static/curves...); read as "
+                      f"session {name!r}, moved to /quasi_static/{name}/ by the next write",
+                      UserWarning, stacklevel=3)
+    return name
+
+
+def _session_prefixes(path: str | os.PathLike[str]) -> tuple[list[str], dict[str, str]]:
+    """The store's group paths and its sessions: name -> the group holding its parts."""
+    paths = group_paths(path)
+    prefixes = {n: f"{QUASI_STATIC}/{n}" for n in stored_sessions(paths)}
+    legacy = legacy_session(path, paths)
+    if legacy is not None and legacy not in prefixes:
+        prefixes[legacy] = QUASI_STATIC
+    return paths, dict(sorted(prefixes.items()))
+
+
+def resolve_session(path: str | os.PathLike[str], session: str | None = None) -> tuple[str, str]:
+    """The session a command works on: ``session``, else the store's only one.
+
+    Returns
+    -------
+    (name, prefix)
+        The session's name and the group that holds its parts (``/quasi_static/<name>``, or
+        ``/quasi_static`` for a store of the old layout).
+
+    Raises
+    ------
+    StoreError
+        If the store holds no session, or several and none is named, or not the one named (the
+        message lists those it holds).
+    """
+    _, prefixes = _session_prefixes(path)
+    held = ", ".join(prefixes) or "none"
+    if session is None:
+        if len(prefixes) == 1:
+            return next(iter(prefixes.items()))
+        if not prefixes:
+            raise StoreError("the store holds no quasi-static session", path=path,
+                             hint="run `afmpipe run SESSION --store PATH` first")
+        raise StoreError(f"the store holds {len(prefixes)} sessions ({held}): name one", path=path,
+                         key="--session", hint="give --session NAME")
+    name = check_session_name(session)
+    if name not in prefixes:
+        raise StoreError(f"no session {name!r} in the store (sessions: {held})", path=path, key="--session")
+    return name, prefixes[name]
+
+
+def resolve_group(path: str | os.PathLike[str], group: str, session: str | None = None) -> str:
+    """The stored path of ``group``: a session part named by its session-less path
+    (``/quasi_static/curves``, see :data:`GROUPS`) is that part of ``session`` (default: the only one);
+    any other path is returned as it is.
+
+    Raises
+    ------
+    StoreError
+        As :func:`resolve_session`, when a session part is asked for and no one session is meant.
+    """
+    g = _normalize_group(group)
+    part = g.rsplit("/", 1)[-1]
+    if GROUPS.get(part) != g:
+        return g
+    if session is None and g in group_paths(path) and not stored_sessions(group_paths(path)):
+        legacy_session(path)  # the old layout, read as it is (and said once)
+        return g
+    _, prefix = resolve_session(path, session)
+    return f"{prefix}/{part}"
+
+
+def migration_moves(path: str | os.PathLike[str]) -> dict[str, str]:
+    """How a write moves the old one-session layout into the new one: old group -> new group (empty for
+    a store of the new layout, or no store)."""
+    if not Path(path).exists() or store_status(path).kind not in ("store", "legacy"):
+        return {}
+    paths = group_paths(path)
+    name = legacy_session(path, paths)
+    if name is None:
+        return {}
+    return {g: f"{QUASI_STATIC}/{name}/{g.rsplit('/', 1)[-1]}" for g in _legacy_paths(paths)}
 
 
 _TIME_UNITS = "nanoseconds since 1970-01-01T00:00:00"
@@ -316,6 +577,8 @@ def store_status(path: str | os.PathLike[str]) -> StoreStatus:
     Only the root attributes are read.
     """
     path = Path(path)
+    if store_zarr.is_zarr_path(path):
+        return _zarr_status(path)
     if path.is_dir():
         return StoreStatus("directory", reason="it is a directory")
     if not path.exists():
@@ -324,6 +587,23 @@ def store_status(path: str | os.PathLike[str]) -> StoreStatus:
         attrs = _root_attrs(path)
     except (OSError, RuntimeError, ValueError) as exc:
         return StoreStatus("unreadable", reason=f"it is not a netCDF4 file ({exc})")
+    return _status_from_attrs(attrs, "netCDF file")
+
+
+def _zarr_status(path: Path) -> StoreStatus:
+    """:func:`store_status` of a zarr store path (a ``.zarr`` folder)."""
+    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return StoreStatus("absent")
+    if not path.is_dir():
+        return StoreStatus("unreadable", reason="a .zarr store must be a folder, and this is a file")
+    attrs = store_zarr.root_attrs(path)
+    if attrs is None:
+        return StoreStatus("foreign", reason="the folder is not a zarr store (no root zarr.json)")
+    return _status_from_attrs(attrs, "zarr store")
+
+
+def _status_from_attrs(attrs: Mapping[str, Any], what: str) -> StoreStatus:
+    """The status that a store's root attributes give (the mark, the schema)."""
     if attrs.get(STORE_MARK_ATTR) == STORE_MARK:
         try:
             version = int(attrs.get(SCHEMA_ATTR, 0))
@@ -335,8 +615,8 @@ def store_status(path: str | os.PathLike[str]) -> StoreStatus:
         return StoreStatus("store", version)
     if attrs.get("title") == _TITLE and STORE_MARK_ATTR not in attrs:
         return StoreStatus("legacy", 1)
-    return StoreStatus("foreign", reason=f"it is a netCDF file without the afmpipe mark (root attribute "
-                                         f"{STORE_MARK_ATTR}): another program's file")
+    return StoreStatus("foreign", reason=f"it is a {what} without the afmpipe mark (root attribute "
+                                         f"{STORE_MARK_ATTR}): another program's")
 
 
 def check_writable(path: str | os.PathLike[str], *, overwrite: bool = False) -> StoreStatus:
@@ -390,12 +670,15 @@ def _keep_backup(path: Path) -> Path:
 
     target = backup_path(path)
     try:
-        shutil.copy2(path, target)
-        with open(target, "rb+") as fh:
-            os.fsync(fh.fileno())
+        if path.is_dir():
+            shutil.copytree(path, target, symlinks=True)
+        else:
+            shutil.copy2(path, target)
+            with open(target, "rb+") as fh:
+                os.fsync(fh.fileno())
     except OSError as exc:
         with contextlib.suppress(OSError):
-            target.unlink()
+            shutil.rmtree(target, ignore_errors=True) if target.is_dir() else target.unlink()
         raise StoreError(f"cannot keep a backup of the file before overwriting it ({exc.strerror}); "
                          "nothing was written", path=path) from None
     return target
@@ -478,7 +761,9 @@ def write_groups(
     parameters: Mapping[str, Any] | None = None,
     inputs: Mapping[str, str] | None = None,
     remove: tuple[str, ...] = (),
+    moves: Mapping[str, str] | None = None,
     overwrite: bool = False,
+    client: Any = None,
 ) -> Path | None:
     """Write (replace) several groups at once, atomically, leaving all others as they were.
 
@@ -492,9 +777,14 @@ def write_groups(
         Provenance (see :func:`provenance`), added to each written group's attributes.
     remove
         Groups to delete (their children too).
+    moves
+        Groups carried over under another path (old -> new, :func:`migration_moves`), as they were.
     overwrite
         Replace a file at ``path`` that is not an afmpipe store (another program's, or of a newer
         schema): it is first copied to :func:`backup_path`, then a new store is written over it.
+    client
+        A ``distributed.Client``: on zarr its workers write the regions of long groups (the force
+        curves) directly (:mod:`afmpipe.core.store_zarr`); ignored for the netCDF file (one writer).
 
     Returns
     -------
@@ -520,15 +810,21 @@ def write_groups(
     prov = provenance(parameters, inputs)
     new = {_normalize_group(g): ds for g, ds in groups.items()}
     drop = tuple(_normalize_group(g) for g in remove)
+    moved = {_normalize_group(a): _normalize_group(b) for a, b in (moves or {}).items()}
+    if store_zarr.is_zarr_path(path):
+        with store_lock(path):
+            return _write_zarr(path, new, prov, drop, moved, overwrite, client)
     with store_lock(path):
         old, backup, old_version = _open_existing(path, overwrite)
         nodes: dict[str, xr.Dataset] = {}
         if old is not None:
             for node in old.subtree:
                 p = node.path
-                if p == "/" or p in new or any(p == d or p.startswith(d + "/") for d in drop):
+                target = moved.get(p, p)
+                if p == "/" or any(q == d or q.startswith(d + "/") for d in drop for q in (p, target)):
                     continue
-                nodes[p] = node.to_dataset(inherit=False)
+                if target not in new:
+                    nodes[target] = node.to_dataset(inherit=False)
         for g, ds in new.items():
             ds = _prepare(ds)
             ds.attrs.update({k: v for k, v in prov.items() if k not in ds.attrs or k == "written_utc"})
@@ -559,6 +855,35 @@ def write_groups(
                 f"writing the store failed ({exc}); the previous file is unchanged", path=path
             ) from exc
     _remove_stale_temporaries(path)
+    return backup
+
+
+def _write_zarr(path: Path, new: Mapping[str, xr.Dataset], prov: Mapping[str, str], drop: tuple[str, ...],
+                moved: Mapping[str, str], overwrite: bool, client: Any = None) -> Path | None:
+    """:func:`write_groups` on a zarr store: only the written groups are written (each staged, then
+    swapped in; :mod:`afmpipe.core.store_zarr`), the root's attributes kept and the mark set."""
+    import shutil
+
+    import xarray as xr
+
+    status = check_writable(path, overwrite=overwrite)
+    backup = None
+    if status.kind != "absent" and not status.writable:
+        backup = _keep_backup(path)
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    attrs = dict(store_zarr.root_attrs(path) or {}) if status.writable else {}
+    attrs.setdefault("title", _TITLE)
+    attrs.setdefault("Conventions", "CF-1.10")
+    attrs[STORE_MARK_ATTR] = STORE_MARK
+    attrs[SCHEMA_ATTR] = SCHEMA_VERSION
+    prepared = {}
+    for g, ds in new.items():
+        ds = _prepare(ds)
+        ds.attrs.update({k: v for k, v in prov.items() if k not in ds.attrs or k == "written_utc"})
+        prepared[g] = ds
+    root, prepared = conform_store(xr.Dataset(attrs=attrs), prepared, prepared)  # CF-1.10, as on netCDF
+    store_zarr.write_groups(path, prepared, root_attributes=dict(root.attrs), remove=drop, moves=moved,
+                            client=client)
     return backup
 
 
@@ -617,13 +942,47 @@ def _existing(path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def _engine(path: Path) -> dict[str, Any]:
+    """How xarray opens the store: the netCDF4 engine, or zarr (never consolidated)."""
+    return dict(store_zarr.ENGINE_KWARGS) if store_zarr.is_zarr_path(path) else {"engine": "netcdf4"}
+
+
+def _plain_strings(ds: xr.Dataset) -> xr.Dataset:
+    """Variable-length strings as object arrays of ``str`` (zarr gives numpy's StringDType), so that a
+    group reads the same from either backend."""
+    import numpy as np
+    import xarray as xr
+
+    kinds = {k for k, v in ds.variables.items() if v.dtype.kind == "T"}
+    if not kinds:
+        return ds
+    ds = ds.copy()
+    for k in kinds:
+        var = ds.variables[k]
+        values = np.asarray(var.values).astype(object)
+        if k in ds.indexes:
+            ds = ds.assign_coords({k: (var.dims, values, var.attrs)})
+        else:
+            ds[k] = xr.Variable(var.dims, values, var.attrs)
+    return ds
+
+
+def _plain_tree(tree: xr.DataTree) -> xr.DataTree:
+    """:func:`_plain_strings` over every node of a tree."""
+    import xarray as xr
+
+    if not any(v.dtype.kind == "T" for n in tree.subtree for v in n.variables.values()):
+        return tree
+    return xr.DataTree.from_dict({n.path: _plain_strings(n.to_dataset(inherit=False)) for n in tree.subtree})
+
+
 def _with_tree(path: str | os.PathLike[str], use: Callable[[xr.DataTree], Any]) -> Any:
     """``use(tree)`` on the store opened lazily (decoded), then closed; read errors become StoreError."""
     import xarray as xr
 
     path = _existing(path)
     try:
-        with xr.open_datatree(path, engine="netcdf4") as tree:
+        with xr.open_datatree(path, **_engine(path)) as tree:
             return use(tree)
     except (OSError, ValueError, KeyError) as exc:
         raise StoreError(f"cannot read the store ({exc})", path=path) from None
@@ -647,10 +1006,10 @@ def open_store(path: str | os.PathLike[str]) -> xr.DataTree:
     StoreError
         If there is no store at ``path`` or it cannot be read.
     """
-    return _with_tree(path, lambda tree: tree.load())
+    return _with_tree(path, lambda tree: _plain_tree(tree.load()))
 
 
-def read_group(path: str | os.PathLike[str], group: str) -> xr.Dataset:
+def read_group(path: str | os.PathLike[str], group: str, session: str | None = None) -> xr.Dataset:
     """One group of the store as a Dataset, loaded into memory.
 
     Parameters
@@ -658,7 +1017,11 @@ def read_group(path: str | os.PathLike[str], group: str) -> xr.Dataset:
     path
         Store file (netCDF4).
     group
-        Group path, e.g. ``/quasi_static/curves`` (the leading slash is optional).
+        Group path, e.g. ``/quasi_static/demo/curves`` (the leading slash is optional); a session part
+        by its session-less path (``/quasi_static/curves``) is that part of ``session``
+        (:func:`resolve_group`).
+    session
+        The session meant by a session-less path (default: the store's only one).
 
     Returns
     -------
@@ -672,18 +1035,19 @@ def read_group(path: str | os.PathLike[str], group: str) -> xr.Dataset:
     """
     import xarray as xr
 
-    group = _normalize_group(group)
     path = _existing(path)
+    group = resolve_group(path, group, session)
     try:  # only this group is read and decoded, not the whole tree
-        with xr.open_dataset(path, group=group, engine="netcdf4") as ds:
-            return ds.load()
+        with xr.open_dataset(path, group=group, **_engine(path)) as ds:
+            return _plain_strings(ds.load())
     except (OSError, KeyError, ValueError):
         tree = open_store(path)  # absent group (or unreadable file: open_store says which)
     present = ", ".join(list_groups(tree)) or "none"
     raise StoreError(f"no group {group} (groups present: {present})", path=path)
 
 
-def read_groups(path: str | os.PathLike[str], groups: Iterable[str]) -> dict[str, xr.Dataset | None]:
+def read_groups(path: str | os.PathLike[str], groups: Iterable[str],
+                session: str | None = None) -> dict[str, xr.Dataset | None]:
     """Several groups of the store in one read, loaded into memory; None for a group that is absent
     or holds nothing.
 
@@ -692,7 +1056,10 @@ def read_groups(path: str | os.PathLike[str], groups: Iterable[str]) -> dict[str
     path
         Store file (netCDF4).
     groups
-        Group paths, e.g. ``GROUPS.values()``.
+        Group paths, e.g. ``GROUPS.values()``; session-less paths of session parts are those of
+        ``session`` (:func:`resolve_group`).
+    session
+        The session meant by session-less paths (default: the store's only one).
 
     Returns
     -------
@@ -705,18 +1072,34 @@ def read_groups(path: str | os.PathLike[str], groups: Iterable[str]) -> dict[str
         If there is no store at ``path`` or it cannot be read.
     """
 
+    groups = list(groups)
+    stored = {g: _resolve_many(path, g, session) for g in groups}
+
     def take(tree: xr.DataTree) -> dict[str, xr.Dataset | None]:
         out: dict[str, xr.Dataset | None] = {}
         for g in groups:
+            if stored[g] is None:
+                out[g] = None
+                continue
             try:
-                ds = tree[_normalize_group(g)].to_dataset(inherit=False)
+                ds = tree[stored[g]].to_dataset(inherit=False)
             except KeyError:
                 out[g] = None
                 continue
-            out[g] = ds.load() if (ds.data_vars or ds.coords) else None
+            out[g] = _plain_strings(ds.load()) if (ds.data_vars or ds.coords) else None
         return out
 
     return _with_tree(path, take)
+
+
+def _resolve_many(path: str | os.PathLike[str], group: str, session: str | None) -> str | None:
+    """:func:`resolve_group`, with None for a session part of a store that holds no session."""
+    try:
+        return resolve_group(path, group, session)
+    except StoreError as exc:
+        if "holds no quasi-static session" in exc.message:
+            return None
+        raise
 
 
 def parse_provenance(attrs: Mapping[str, Any]) -> dict[str, Any]:

@@ -145,6 +145,15 @@ def _manifest_example() -> str:
 
 
 # ----------------------------------------------------------------------------------------- the store
+def group_paths() -> dict[str, str]:
+    """Group kind (a key of :data:`afmpipe.core.cf.VARIABLES`) -> its path, as the schema page names it."""
+    from afmpipe.core import store
+
+    return {**{k: f"{store.QUASI_STATIC}/<session>/{k}" for k in store.SESSION_PARTS},
+            "sessions": store.SESSIONS_GROUP, "study": store.STUDY_GROUP,
+            "impact": f"{store.IMPACT_ROOT}/<name>"}
+
+
 def store_rst() -> str:
     """The store schema, from :data:`afmpipe.core.store.GROUPS` and :data:`afmpipe.core.cf.VARIABLES`."""
     from afmpipe.core import cf, store
@@ -162,17 +171,23 @@ def store_rst() -> str:
         f"(``{store.SCHEMA_ATTR} = {store.SCHEMA_VERSION}``) and ``history``: one line per write "
         "(UTC time, software version, the command, the groups written). Every group carries its "
         "provenance (" + ", ".join(f"``{k}``" for k in store.PROVENANCE_KEYS) + ").\n",
-        "The ``curve`` dimension of ``/quasi_static/curves`` is labelled ``file:index_in_file``, with "
+        "Each session of the study has its own groups under ``/quasi_static/<session>/`` (the name from "
+        "the manifest's ``[session] name``); ``/quasi_static/sessions`` indexes them and "
+        "``/quasi_static/study`` holds the Kelvin test across them (``afmpipe study``). "
+        "``afmpipe.open_study(store)`` gives the index and every session's groups, "
+        "``afmpipe.curves(store)`` all sessions' curves with a ``session`` coordinate. "
+        "The ``curve`` dimension of each session's ``curves`` is labelled ``file:index_in_file``, with "
         "``file`` and ``index_in_file`` as coordinates:\n",
         _literal('import xarray as xr\n'
-                 'curves = xr.open_dataset("processed/store.nc", group="/quasi_static/curves")\n'
+                 'curves = xr.open_dataset("processed/store.nc",\n'
+                 '                         group="/quasi_static/synthetic-sio2-glass/curves")\n'
                  'curves.sel(curve="curves/curve_0003.txt:0").f_crit\n'
                  'curves.where(curves.file == "curves/curve_0003.txt", drop=True)\n'
                  'curves.set_xindex("file").sel(file="curves/curve_0003.txt")\n'
                  'curves.cf["relative_humidity"], curves.quality.cf.flags   # with cf_xarray\n'
                  'curves.pint.quantify().f_crit.pint.to("uN")              # with pint-xarray', "python"),
     ]
-    paths = {**{k: v for k, v in store.GROUPS.items()}, "impact": f"{store.IMPACT_ROOT}/<name>"}
+    paths = group_paths()
     head = ["variable", "units", "standard_name", "long_name", "flags"]
     for kind, table in cf.VARIABLES.items():
         rows = []
@@ -198,6 +213,12 @@ _GROUP_TEXT = {
               "F_sat beside pi gamma d, the models tried with AIC/BIC, the law on a grid with its "
               "band, and the per-plateau table.",
     "rejected": "Files that could not be read, and why.",
+    "sessions": "The study's index, one row per session (dim ``session``): probe, sample, roughness, "
+                "temperature, curves, the fitted and Kelvin critical RH; a run writes its own row.",
+    "study": "The Kelvin test across the sessions (``afmpipe study``, dim ``session``): the fitted "
+             "critical RH and interval beside the Kelvin prediction with and without the factor 2 "
+             "(intervals from R_q and the measured temperature), the verdicts, F_sat beside pi gamma d "
+             "and 4 pi gamma R.",
     "warnings": "What was unusual in the run (used as given), and where.",
     "impact": "One impact sweep each; the swept parameters are the coordinates (those of "
               ":class:`impact.Scene`).",
@@ -355,8 +376,8 @@ def tutorial_rst() -> str:
         parts += [f"``afmpipe {' '.join(cmd)}`` (exit code {code}):\n",
                   _literal(f"$ afmpipe {' '.join(cmd)}\n{out}", "console")]
     parts += ["The pull-off forces, read back from the store with xarray:\n",
-              _literal('import xarray as xr\n'
-                       'curves = xr.open_dataset("store.nc", group="/quasi_static/curves")\n'
+              _literal('import afmpipe\n'
+                       'curves = afmpipe.curves("store.nc")   # every session, with a session coordinate\n'
                        'curves[["f_crit", "snr", "n_events"]].to_dataframe()', "python"),
               table]
     return "\n".join(parts)
@@ -364,18 +385,18 @@ def tutorial_rst() -> str:
 
 def _curves_table(store: Path) -> str:
     import numpy as np
-    import xarray as xr
+
+    import afmpipe
 
     if not store.is_file():
         return "(the store was not written: see the output above)\n"
-    with xr.open_dataset(store, group="/quasi_static/curves") as ds:
-        ds = ds.load()
+    ds = afmpipe.curves(store).load()
     flags = ds["quality"].cf.flags if "cf_xarray" in sys.modules or _cf() else None
     rows = []
     for i in range(min(ds.sizes["curve"], 12)):
         f = float(ds["f_crit"][i])
         bits = [n for n in (flags.data_vars if flags is not None else []) if bool(flags[n][i])]
-        rows.append([f"``{ds['curve'].values[i]}``", "NaN" if np.isnan(f) else f"{f * 1e9:.3g}",
+        rows.append([f"``{ds['file'].values[i]}:{int(ds['index_in_file'].values[i])}``", "NaN" if np.isnan(f) else f"{f * 1e9:.3g}",
                      f"{float(ds['snr'][i]):.3g}", int(ds["n_events"][i]), ", ".join(bits)])
     return _table(["curve", "F_crit [nN]", "S/N", "events", "quality flags"], rows, "40 15 10 10 25")
 
