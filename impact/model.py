@@ -70,7 +70,8 @@ from typing import Any
 import numpy as np
 
 from . import forces as fl
-from .forces import FORCES, TINY, WORK_TERMS
+from . import kernels as kn
+from .forces import WORK_TERMS
 
 __all__ = [
     "N_STATE",
@@ -111,9 +112,7 @@ STATE_NAMES: tuple[str, ...] = ("h", "v", *(f"work_{k}" for k in WORK_TERMS))
 #: Work term name -> its row in the state.
 WORK_INDEX: dict[str, int] = {name: 2 + k for k, name in enumerate(WORK_TERMS)}
 
-INERTIAL = 0.0
-LUBRICATION = 1.0
-SLIDING = 2.0
+INERTIAL, LUBRICATION, SLIDING = kn.INERTIAL, kn.LUBRICATION, kn.SLIDING
 
 #: Keys of the impact parameters (SI; angles in rad). ``v0`` is signed (negative, falling),
 #: ``geometry`` is 1 for the paper's equal-sphere bridge (Eq. 3), 2 for sphere-plate; ``buoyancy`` and
@@ -137,10 +136,9 @@ MAX_SWITCHES = 100
 STAGE_TIME_LIMIT = 1.0e4
 TIME_LIMIT = 600.0
 
-_SURFACE_EPS = 1e-8  # |(Re_f - 1)/(Re_f + 1)| below this counts as "on the switching surface"
-# sliding ends when the Filippov weight leaves [-eps, 1 + eps]: a touch of 0 or 1 (a pure regime's field
-# tangent to the surface, and back) is no exit, and the regime entered pushes off the surface at once
-_SLIDING_EPS = 1e-8
+# on the switching surface within kn.SURFACE_EPS; sliding ends when the Filippov weight leaves
+# [-kn.SLIDING_EPS, 1 + kn.SLIDING_EPS]: a touch of 0 or 1 (a pure regime's field tangent to the surface,
+# and back) is no exit, and the regime entered pushes off the surface at once
 
 
 def stage_terms(stage: int, terms: Iterable[str] | None = None) -> tuple[str, ...]:
@@ -174,55 +172,54 @@ def stage_params(
     return p
 
 
+def _columns(y, p: Mapping[str, Any]):
+    """``y`` as ``(N_STATE, n)`` columns, the packed parameters ``(N_PAR, n)``, the regimes ``(n,)`` and
+    the shape of one state component (``y[0]`` broadcast against the array parameters)."""
+    y = np.asarray(y, dtype=float)
+    regime = np.asarray(p.get("regime", LUBRICATION), dtype=float)
+    shapes = [np.shape(p[k]) for k in kn.PARAM_NAMES if k in p]
+    shape = np.broadcast_shapes(y.shape[1:], regime.shape, *shapes)
+    n = int(np.prod(shape)) if shape else 1
+    lead = (1,) * (len(shape) - (y.ndim - 1))
+    Y = np.broadcast_to(y.reshape(y.shape[0], *lead, *y.shape[1:]), (y.shape[0], *shape))
+    Y = np.ascontiguousarray(Y.reshape(y.shape[0], n))
+    regime = np.ascontiguousarray(np.broadcast_to(regime, shape).reshape(n))
+    return Y, kn.pack(p, n), regime, shape
+
+
 def force_parts(h, v, p: Mapping[str, Any]) -> dict[str, Any]:
-    """Every active force at ``(h, v)`` and the sums the regime logic needs.
+    """Every active force at ``(h, v)`` and the sums the regime logic needs (from the compiled
+    :func:`impact.kernels.parts_point`).
 
     Returns a dict with one entry per active force term (N), plus ``m`` (particle mass), ``m_eff``
     (with the added mass), ``other`` (gravity + meniscus or bridge, and buoyancy where the option
     ``buoyancy`` is ``"always"``), ``inertial`` (drag, and buoyancy with the paper's option) and ``lub``
     (lubrication).
     """
-    terms = p["terms"]
-    zero = 0.0 * (h + v)
-    out: dict[str, Any] = {}
-    for name in terms:
-        if name in FORCES:
-            out[name] = FORCES[name](h, v, p)
-    m = fl.particle_mass(p["r"], p["rho_s"])
-    ma = fl.added_mass(p["r"], p["rho_f"], p["beta"]) if "added_mass" in terms else 0.0
-    out["m"] = m + zero
-    out["m_eff"] = m + ma + zero
-    always = p.get("buoyancy", 0.0)
-    buoy = out.get("buoyancy", zero)
-    out["other"] = sum((out[k] for k in ("gravity", "surface_tension", "bridge") if k in out), always * buoy)
-    out["inertial"] = out.get("drag", zero) + (1.0 - always) * buoy
-    out["lub"] = out.get("lubrication", zero)
-    return out
-
-
-def _sliding_acceleration(h, v):
-    """``dv/dt = -v^2 / (2 h)``: the acceleration that keeps ``v^2 h``, hence Re_f, constant."""
-    return -(v**2) / (2.0 * np.maximum(h, fl.GAP_FLOOR))
-
-
-def _sliding_alpha_raw(h, v, parts):
-    """Unclipped Filippov weight of lubrication that keeps ``v^2 h`` constant."""
-    a_slide = _sliding_acceleration(h, v)
-    need = parts["m_eff"] * a_slide - parts["other"] - parts["inertial"]
-    den = parts["lub"] - parts["inertial"]
-    den = np.where(np.abs(den) > TINY, den, TINY)
-    return need / den
+    h, v = np.broadcast_arrays(np.asarray(h, float), np.asarray(v, float))
+    Y, P, _, shape = _columns(np.stack([h, v]), p)
+    out = np.empty((11, Y.shape[1]))
+    kn.parts_cols(Y, P, out)
+    names = ("gravity", "buoyancy", "surface_tension", "bridge", "drag", "lubrication")
+    res = {k: out[i].reshape(shape) for i, k in enumerate(names) if k in p["terms"]}
+    for i, k in enumerate(("m", "m_eff", "other", "inertial", "lub")):
+        res[k] = out[6 + i].reshape(shape)
+    return res
 
 
 def sliding_alpha(t, y, p) -> np.ndarray:
     """The Filippov weight ``alpha`` (unclipped) at state ``y`` (shape of ``y[0]``): the blend
-    ``alpha F_l + (1 - alpha)(F_b + F_d)`` that keeps Re_f constant on the switching surface.
+    ``alpha F_l + (1 - alpha)(F_b + F_d)`` that keeps Re_f constant on the switching surface
+    (:func:`impact.kernels.sliding_alpha_point`).
 
     References
     ----------
     Filippov's sliding solution (module docstring) on the [paper]'s Re_f = 1 switch (section 3).
     """
-    return _sliding_alpha_raw(y[0], y[1], force_parts(y[0], y[1], p))
+    Y, P, _, shape = _columns(y, p)
+    out = np.empty(Y.shape[1])
+    kn.sliding_alpha_cols(Y, P, out)
+    return out.reshape(shape)
 
 
 def rhs(t, y, p: Mapping[str, Any]) -> np.ndarray:
@@ -232,56 +229,22 @@ def rhs(t, y, p: Mapping[str, Any]) -> np.ndarray:
     buoyancy and drag weighted by ``1 - w`` and lubrication by ``w``, ``w`` = 0 (inertial),
     1 (lubrication) or the clipped sliding weight; with ``buoyancy = "always"`` buoyancy has weight 1.
     Pure; ``y`` of shape ``(N_STATE,)`` or ``(N_STATE, N)``, array parameters broadcastable to ``y[0]``.
+    A thin wrapper: the physics is the compiled :func:`impact.kernels.rhs_point`, the one the fast
+    integrator calls.
 
     References
     ----------
     [paper] Eq. 1 (the equation of motion) and section 3 (lubrication below Re_f = 1, buoyancy and
     drag above).
     """
-    h, v = y[0], y[1]
-    parts = force_parts(h, v, p)
-    regime = p["regime"]
-    if np.any(regime == SLIDING):
-        alpha = np.clip(_sliding_alpha_raw(h, v, parts), 0.0, 1.0)
-        w = np.where(regime == SLIDING, alpha, np.where(regime == LUBRICATION, 1.0, 0.0))
-    else:
-        w = np.where(regime == LUBRICATION, 1.0, 0.0)
-    total = parts["other"] + (1.0 - w) * parts["inertial"] + w * parts["lub"]
-    a = total / parts["m_eff"]
-    dy = np.zeros(np.broadcast_shapes(np.shape(y), (N_STATE,) + np.shape(total)))
-    dy[0] = v
-    dy[1] = a
-    for name in p["terms"]:
-        if name == "added_mass":
-            dy[WORK_INDEX[name]] = -(parts["m_eff"] - parts["m"]) * a * v
-            continue
-        f = parts[name]
-        if name == "buoyancy":
-            always = p.get("buoyancy", 0.0)
-            f = (always + (1.0 - always) * (1.0 - w)) * f
-        elif name == "drag":
-            f = (1.0 - w) * f
-        elif name == "lubrication":
-            f = w * f
-        dy[WORK_INDEX[name]] = f * v
-    return dy
-
-
-def _dS_sign_ok(h, v, p):
-    """Which pure regime is consistent with its side of Re_f = 1 (see :func:`choose_regime`): compares
-    each regime's acceleration with the sliding one, ``-v^2 / (2 h)``, that keeps ``v^2 h`` constant."""
-    parts = force_parts(h, v, p)
-    a_s = _sliding_acceleration(h, v)
-    a_lub = (parts["other"] + parts["lub"]) / parts["m_eff"]
-    a_in = (parts["other"] + parts["inertial"]) / parts["m_eff"]
-    sv = np.sign(v)
-    lub_ok = sv * (a_lub - a_s) < 0  # lubrication drives Re_f down, into its own region
-    in_ok = sv * (a_in - a_s) > 0  # inertial drives Re_f up, into its own region
-    return lub_ok, in_ok
+    Y, P, regime, shape = _columns(y, p)
+    out = np.empty_like(Y)
+    kn.rhs_cols(Y, P, regime, out)
+    return out.reshape((N_STATE, *shape))
 
 
 def choose_regime(y, p: Mapping[str, Any]) -> np.ndarray:
-    """The regime code at state ``y``, vectorised.
+    """The regime code at state ``y``, vectorised (:func:`impact.kernels.choose_regime_point`).
 
     Off the switching surface: inertial where Re_f > 1, lubrication where Re_f < 1. On it (within
     a relative 1e-8): lubrication if its field moves Re_f below 1, else inertial if its field moves
@@ -291,43 +254,38 @@ def choose_regime(y, p: Mapping[str, Any]) -> np.ndarray:
     ----------
     [paper] section 3 (the Re_f = 1 switch); Filippov's sliding solution (module docstring).
     """
-    h, v = y[0], y[1]
-    q = _regime_q(h, v, p)
-    lub_ok, in_ok = _dS_sign_ok(h, v, p)
-    on = np.where(lub_ok, LUBRICATION, np.where(in_ok, INERTIAL, SLIDING))
-    return np.where(q > _SURFACE_EPS, INERTIAL, np.where(q < -_SURFACE_EPS, LUBRICATION, on))
+    Y, P, _, shape = _columns(y, p)
+    out = np.empty(Y.shape[1])
+    kn.choose_regime_cols(Y, P, out)
+    return out.reshape(shape)
 
 
-def _regime_q(h, v, p):
-    """``(Re_f - 1)/(Re_f + 1)`` in [-1, 1], computed without dividing by mu."""
-    num = fl.film_reynolds_excess(h, v, p["r"], p["rho_f"], p["mu"])
-    den = num + 4.0 * p["mu"]  # = rho_f |v| sqrt(r h) + 2 mu >= 0
-    # no liquid at all (rho_f = mu = 0): both regimes exert nothing; call it lubrication
-    return np.where(den > TINY, num / np.where(den > TINY, den, 1.0), -1.0)
-
-
-def _event(direction: int):
+def _event(direction: int, index: int):
     def deco(f):
-        f.direction = direction
-        f.terminal = True
-        return f
+        def ev(t, y, p):
+            Y, P, regime, shape = _columns(y, p)
+            out = np.empty((3, Y.shape[1]))
+            kn.events_cols(Y, P, regime, out)
+            return out[index].reshape(shape)
+
+        ev.__name__, ev.__qualname__, ev.__doc__ = f.__name__, f.__name__, f.__doc__
+        ev.direction, ev.terminal, ev.index = direction, True, index
+        return ev
 
     return deco
 
 
-@_event(-1)
+@_event(-1, 0)
 def ev_wall(t, y, p):
     """Stage I reaches the wall: ``h`` crosses 0 downward."""
-    return y[0]
 
 
-@_event(+1)
+@_event(+1, 1)
 def ev_stall(t, y, p):
     """Stage I stalls: ``v`` crosses 0 upward (the meniscus force exceeds the net weight)."""
-    return y[1]
 
 
-@_event(+1)
+@_event(+1, 0)
 def ev_rupture(t, y, p):
     """Stage III: the bridge ruptures, the gap reaches ``h_rup(v)`` going up.
 
@@ -338,54 +296,38 @@ def ev_rupture(t, y, p):
     ----------
     [paper] Eq. 4 corrected after [Lian 1993] and [Pitois 2000] (:func:`impact.forces.rupture_distance`).
     """
-    return fl.rupture_excess(
-        y[0], y[1], p["mu"], p["gamma"], p["theta"], p["V_b"], p["motion"], p.get("ca_max", np.inf)
-    )
 
 
-@_event(-1)
+@_event(-1, 1)
 def ev_captured(t, y, p):
     """Stage III: the bridge stops the sphere before rupture, ``v`` crosses 0 downward."""
-    return y[1]
 
 
-@_event(+1)
+@_event(+1, 2)
 def ev_regime_exit(t, y, p):
     """Leaving the current regime: crosses 0 upward when Re_f crosses 1 out of the regime's side, or,
     while sliding, when the Filippov weight leaves [0, 1] (by more than 1e-8: a touch of a bound, where
     a pure regime's field is tangent to the surface and turns back, is no exit)."""
-    h, v = y[0], y[1]
-    q = _regime_q(h, v, p)
-    regime = p["regime"]
-    g = np.where(regime == INERTIAL, -q, q)
-    if np.any(regime == SLIDING):
-        alpha = sliding_alpha(t, y, p)
-        g = np.where(regime == SLIDING, np.maximum(alpha - 1.0, -alpha) - _SLIDING_EPS, g)
-    return g
 
 
-#: Events per stage, in the order whose indices a backend's ``status`` reports.
+#: Events per stage, in the order whose indices a backend's ``status`` reports (the compiled
+#: :func:`impact.kernels.events_point` computes them, in this order, directions
+#: :data:`impact.kernels.DIRECTIONS`).
 STAGE_EVENTS = {1: (ev_wall, ev_stall, ev_regime_exit), 3: (ev_rupture, ev_captured, ev_regime_exit)}
 
 
 def next_regime(y: np.ndarray, p: Mapping[str, Any]) -> np.ndarray:
-    """The regime after a regime-exit event, vectorised; both drivers use it
-    (:func:`impact.chain.simulate`, :func:`impact.chain.simulate_batch`).
+    """The regime after a regime-exit event, vectorised (:func:`impact.kernels.next_regime_point`;
+    the fast integrator calls the same function).
 
     From sliding: lubrication if the Filippov weight left [0, 1] above (``alpha >= 1/2``), else
     inertial. From a pure regime, on the surface Re_f = 1: the other regime if its field leaves the
     surface on its own side, else sliding.
     """
-    old = np.asarray(p["regime"], dtype=float)
-    h, v = y[0], y[1]
-    lub_ok, in_ok = _dS_sign_ok(h, v, p)
-    from_inertial = np.where(lub_ok, LUBRICATION, SLIDING)
-    from_lubrication = np.where(in_ok, INERTIAL, SLIDING)
-    new = np.where(old == INERTIAL, from_inertial, from_lubrication)
-    if np.any(old == SLIDING):
-        alpha = sliding_alpha(0.0, y, p)
-        new = np.where(old == SLIDING, np.where(alpha >= 0.5, LUBRICATION, INERTIAL), new)
-    return np.asarray(new, dtype=float)
+    Y, P, regime, shape = _columns(y, p)
+    out = np.empty(Y.shape[1])
+    kn.next_regime_cols(Y, P, regime, out)
+    return out.reshape(shape)
 
 
 def state_scales(impact: Mapping[str, Any]) -> np.ndarray:
