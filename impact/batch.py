@@ -1,145 +1,482 @@
-"""The vectorised batch Dormand-Prince 5(4) integrator: many impacts at once, each with its own
-adaptive step.
+"""The fast integrator: a compiled per-impact Dormand-Prince 5(4), parallel across impacts.
 
-:class:`BatchBackend` (registered as ``"batch"`` in :data:`impact.solvers.BACKENDS`) is the
-Dormand-Prince 5(4) pair with scipy's ``RK45`` coefficients, step-size controller and error norm,
-vectorised across the ``N`` columns of a batch: every impact has its own time, step size, rejection
-flag and step count; the right-hand side is evaluated once per stage for all impacts still running,
-and finished impacts are masked out (the working arrays are compacted, so late steps cost only what
-is still running). After each accepted step the stage's terminal events (and their slopes) are
-evaluated for every column; the columns where one may have fired go to
-:func:`impact.events.first_event` (the same event logic as the scipy backends: arming, extrema, the
-re-check at the earliest event), on the step's quartic dense output (scipy's ``RK45`` interpolant).
-A non-finite right-hand side fails an impact at once; the accepted steps, the right-hand-side
-evaluations and the wall clock are bounded.
+:class:`BatchBackend` (registered as ``"batch"`` in :data:`impact.solvers.BACKENDS`) integrates each
+column of a batch to its first terminal event with scipy ``RK45``'s tableau, step-size controller,
+error norm, initial step and quartic dense output ([Dormand & Prince 1980]; [Hairer 1993] section
+II.4), compiled with numba and run in a ``prange`` loop over the impacts (numba's threads: all
+cores by default, ``numba.set_num_threads`` to change).
 
-It is physics-free: it integrates whatever right-hand side and events it is given (the model's,
-:func:`impact.model.rhs` and :data:`impact.model.STAGE_EVENTS`). It honours the backend contract of
-:mod:`impact.solvers` (``t0`` and ``max_steps`` may also be per-impact arrays), so
-:func:`impact.chain.simulate` and :func:`impact.scene.solve` can use it for one impact, and
-:func:`impact.chain.simulate_batch` chains the stages of a whole batch with it.
+The physics is not here: every right-hand side and event value is a call of the compiled point
+functions of :mod:`impact.kernels` (``rhs_point``, ``events_point``), the very functions behind
+:func:`impact.model.rhs` and :data:`impact.model.STAGE_EVENTS` on the reference path.
 
-Why NumPy and not a compiled kernel: see ``docs/impact_speed.md``; in short, the force laws stay the
-very same vectorised NumPy functions, and across a batch of a few thousand impacts NumPy's per-call
-overhead is spread thin.
+Event location is the logic of :mod:`impact.events` (the reference path's copy, NumPy), written
+here for one impact on its step's dense output: an event fires where it crosses zero in its
+direction *once armed* (its value has been strictly on the side it fires from; an unarmed one on its
+firing side is searched on ``x = 2^-k`` for the arming side, or holds at the step's start); a pair
+of roots inside a step is found at the extremum between them (the events' slopes at the step's
+ends, a golden-section search); every event is checked again at the earliest one located (the apex
+check of stage III); roots by Illinois to ``4 eps`` of the time. The equality of the two copies is
+tested event by event (``tests/test_impact_batch.py``: the same outcomes and step counts as
+``simulate(method="RK45")``).
 
-The tableau, the controller constants, the dense output and the initial step are scipy's ``RK45``
-([Dormand & Prince 1980]; [Hairer 1993] section II.4; ``docs/references.md``).
+Every solve is bounded: accepted steps, right-hand-side evaluations (every attempt counts, 6 per
+step), and, between calls, the wall clock; a non-finite right-hand side fails the impact with the
+point where it happened; a step below ``10 ulp`` of the time is a failure (step size underflow).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
+from numba import prange
 from scipy.integrate import RK45
 
-from .events import SLOPE_STEP, armed_side, first_event, resolution, slopes, to_search
+from . import kernels as kn
+from .events import ROOT_ITER, SLOPE_STEP
 from .forces import TINY
-from .solvers import (
-    FAILED,
-    STEP_LIMIT,
-    T_BOUND,
-    StageSolution,
-    non_finite_message,
-    register_backend,
-    take_columns,
-)
+from .solvers import FAILED, STEP_LIMIT, T_BOUND, StageSolution, non_finite_message, register_backend
 
-__all__ = ["BatchBackend"]
+__all__ = ["BatchBackend", "solve_columns"]
 
 # Dormand-Prince 5(4), exactly scipy's RK45 tableau, controller constants and interpolant.
-_A, _B, _C, _E, _P = RK45.A, RK45.B, RK45.C, RK45.E, RK45.P
-_N_STAGES = RK45.n_stages
+_A = np.ascontiguousarray(RK45.A, dtype=float)
+_B = np.ascontiguousarray(RK45.B, dtype=float)
+_C = np.ascontiguousarray(RK45.C, dtype=float)
+_E = np.ascontiguousarray(RK45.E, dtype=float)
+_P = np.ascontiguousarray(RK45.P, dtype=float)
+_NS = RK45.n_stages  # 6 stages; K has 7 rows (the last is f at the step's end, FSAL)
 _ERR_EXP = -1.0 / (RK45.error_estimator_order + 1)
+_INIT_EXP = 1.0 / (RK45.error_estimator_order + 1)
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
+_EPS = float(np.finfo(float).eps)
+_SCAN = 64
+_GOLDEN_ITER = 48
+_INV_PHI = (np.sqrt(5.0) - 1.0) / 2.0
+_N_EV = 3
+_NS_STATE = kn.N_STATE
+
+#: Why a compiled solve stopped without an event (the ``kind`` output): the reasons' texts.
+_KIND_NONE, _KIND_STEPS, _KIND_NFEV, _KIND_UNDERFLOW, _KIND_NONFINITE = 0, 1, 2, 3, 4
 
 
-def _rms(x):
-    return np.sqrt(np.mean(x * x, axis=0))
+# ---- the event rules of impact.events, for one impact --------------------------------------------
 
 
-def _subset(params: Mapping[str, Any], sel) -> dict[str, Any]:
-    """Columns ``sel`` of parameters whose array values are ``(m,)``; scalars and static values kept."""
-    out = {}
-    for k, v in params.items():
-        out[k] = v[sel] if isinstance(v, np.ndarray) and v.ndim == 1 else v
-    return out
+@numba.njit(cache=True)
+def _crossed(g0, g1, d):
+    up = (g0 <= 0.0) and (g1 >= 0.0) and (g0 != g1)
+    down = (g0 >= 0.0) and (g1 <= 0.0) and (g0 != g1)
+    return (up and d > 0) or (down and d < 0) or ((up or down) and d == 0)
 
 
-def _dense(Q, x):
-    """``sum_k Q[..., k] x^(k+1)`` (scipy's ``RkDenseOutput`` without ``y_old`` and ``h``)."""
-    x = np.asarray(x, dtype=float)
-    return x * (Q[..., 0] + x * (Q[..., 1] + x * (Q[..., 2] + x * Q[..., 3])))  # Horner
+@numba.njit(cache=True)
+def _armed_side(g, d):
+    if d > 0:
+        return g < 0.0
+    if d < 0:
+        return g > 0.0
+    return g != 0.0
 
 
-def _event_values(events, t, y, p, m: int) -> np.ndarray:
-    """Every event's value at ``(t, y)``, shape ``(n_events, m)``."""
-    values = [np.broadcast_to(ev(t, y, p), (m,)) for ev in events]
-    return np.array(values, dtype=float).reshape(len(events), m)
+@numba.njit(cache=True)
+def _firing_side(g, d):
+    if d > 0:
+        return g > 0.0
+    if d < 0:
+        return g < 0.0
+    return False
 
 
-@dataclass
-class _Stops:
-    """What :meth:`BatchBackend.solve` returns, filled in (full width ``N``) as impacts stop."""
-
-    t: np.ndarray
-    y: np.ndarray
-    status: np.ndarray
-    nfev: np.ndarray
-    nsteps: np.ndarray
-    hist: list[tuple[list, list]] | None
-    messages: list[str]
-
-    def stop(self, cols, t, y, status, message: str | list[str] | None = None) -> None:
-        """Impacts ``cols`` stop at ``(t, y)`` with ``status`` (and ``message``, one or one per impact)."""
-        self.status[cols] = status
-        if message is not None:
-            for i, j in enumerate(cols):
-                self.messages[j] = message if isinstance(message, str) else message[i]
-        self.t[cols], self.y[:, cols] = t, y
-
-    def record(self, cols, t, y) -> None:
-        """Append accepted points to the histories of impacts ``cols``."""
-        for i, j in enumerate(cols):
-            self.hist[j][0].append(t[i])
-            self.hist[j][1].append(y[:, i].copy())
-
-    def solution(self) -> StageSolution:
-        hist = None
-        if self.hist is not None:
-            hist = [(np.asarray(ts), np.stack(ys, axis=1)) for ts, ys in self.hist]
-        return StageSolution(self.t, self.y, self.status, self.nfev, self.nsteps, hist, self.messages)
+@numba.njit(cache=True)
+def _candidate(g0, g1, d, armed):
+    if armed:
+        return _crossed(g0, g1, d)
+    return _firing_side(g1, d) and not (d * (g1 - g0) < 0.0)
 
 
-class _Running:
-    """The impacts still integrating, compacted: column ``i`` is impact ``idx[i]`` of the batch.
-    ``armed`` (events x columns) is the arming state of :mod:`impact.events`, ``d_old`` the events'
-    slopes at the current point (:func:`impact.events.slopes`)."""
+@numba.njit(cache=True)
+def _turning(d0, d1, d):
+    towards = not (d * d0 <= 0.0)  # NaN counts as towards
+    return towards and (d * d1 < 0.0) and d != 0
 
-    COLUMNS = ("idx", "t", "y", "f", "h_abs", "rejected", "steps", "lim", "nf_lim", "g_old", "d_old", "armed",
-               "at")
 
-    def __init__(self, p: dict[str, Any], **columns: np.ndarray) -> None:
-        self.p = p
-        for name in self.COLUMNS:
-            setattr(self, name, columns[name])
+@numba.njit(cache=True)
+def _dense(x, y_old, h, Q, out):
+    """scipy's RK45 interpolant at fraction ``x`` of the step (Horner)."""
+    for i in range(y_old.shape[0]):
+        out[i] = y_old[i] + h * (x * (Q[i, 0] + x * (Q[i, 1] + x * (Q[i, 2] + x * Q[i, 3]))))
 
-    def keep(self, mask) -> None:
-        """Drop the columns where ``mask`` is false."""
-        for name in self.COLUMNS:
-            setattr(self, name, getattr(self, name)[..., mask])
-        self.p = _subset(self.p, mask)
+
+@numba.njit(cache=True)
+def _value(x, k, y_old, h, Q, P, regime, ytmp, g):
+    """Event ``k`` at fraction ``x`` of the step (``k = -1``: all of them into ``g``)."""
+    _dense(x, y_old, h, Q, ytmp)
+    kn.events_point(ytmp[0], ytmp[1], P, regime, g)
+    return g[k] if k >= 0 else 0.0
+
+
+@numba.njit(cache=True)
+def _sgn(x):
+    return 1.0 if x > 0 else (-1.0 if x < 0 else x)
+
+
+@numba.njit(cache=True)
+def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, regime, ytmp, g):
+    x = a if fa == 0.0 else b
+    if not (fa * fb < 0.0 and np.isfinite(fa) and np.isfinite(fb)):
+        return x
+    side = 0
+    for _ in range(ROOT_ITER):
+        den = fb - fa
+        xr = (a * fb - b * fa) / (den if den != 0.0 else 1.0)
+        if not (xr > a and xr < b) or den == 0.0:
+            xr = 0.5 * (a + b)
+        fx = _value(xr, k, y_old, h, Q, P, regime, ytmp, g)
+        x = xr
+        left = _sgn(fx) == _sgn(fa)
+        if left and side == 1:
+            fb = 0.5 * fb
+        if (not left) and side == -1:
+            fa = 0.5 * fa
+        if left:
+            a, fa = xr, fx
+        else:
+            b, fb = xr, fx
+        side = 1 if left else -1
+        if fx == 0.0 or (b - a) <= tol or not np.isfinite(fx):
+            break
+    return x
+
+
+@numba.njit(cache=True)
+def _extremum(k, d, y_old, h, Q, P, regime, ytmp, g):
+    a, b = 0.0, 1.0
+    c, e = b - _INV_PHI * (b - a), a + _INV_PHI * (b - a)
+    fc = d * _value(c, k, y_old, h, Q, P, regime, ytmp, g)
+    fe = d * _value(e, k, y_old, h, Q, P, regime, ytmp, g)
+    x_hit = c if fc >= fe else e
+    top = fc if fc >= fe else fe
+    hit = (top >= 0.0) and np.isfinite(fc) and np.isfinite(fe)
+    if not hit:
+        for _ in range(_GOLDEN_ITER):
+            left = fc >= fe  # the maximum is in [a, e]
+            if left:
+                b, e, fe = e, c, fc
+                c = b - _INV_PHI * (b - a)
+                new_x = c
+            else:
+                a, c, fc = c, e, fe
+                e = a + _INV_PHI * (b - a)
+                new_x = e
+            f_new = d * _value(new_x, k, y_old, h, Q, P, regime, ytmp, g)
+            if left:
+                fc = f_new
+            else:
+                fe = f_new
+            if f_new >= 0.0:
+                x_hit, hit = new_x, True
+                break
+    return x_hit, _value(x_hit, k, y_old, h, Q, P, regime, ytmp, g), hit
+
+
+@numba.njit(cache=True)
+def _locate(k, top, g_start, g_top, d, armed, x_min, y_old, h, Q, P, regime, ytmp, g):
+    lo, hi, g_lo, g_hi = 0.0, top, g_start, g_top
+    bracket = armed
+    if not armed:  # the arming scan: x = top 2^-i until the value is on the arming side
+        found = False
+        x = hi
+        g_lo = 0.0
+        for _ in range(_SCAN):
+            x = 0.5 * x
+            if not (x >= x_min):
+                break
+            gx = _value(x, k, y_old, h, Q, P, regime, ytmp, g)
+            if _armed_side(gx, d):
+                lo, g_lo, found = x, gx, True
+                break
+            hi, g_hi = x, gx
+        bracket = found  # not found: the event holds at the step's start
+    if bracket:
+        return _illinois(k, lo, hi, g_lo, g_hi, x_min, y_old, h, Q, P, regime, ytmp, g)
+    return 0.0
+
+
+@numba.njit(cache=True)
+def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P, regime, ytmp, g, on):
+    """:func:`impact.events.first_event` for one impact (the events ``on``): ``(x, k)`` or ``(inf, -1)``."""
+    best_x, best_k = np.inf, -1
+    for k in range(_N_EV):
+        if not on[k]:
+            continue
+        cand = _candidate(g_old[k], g_new[k], dirs[k], armed[k])
+        turn = _turning(d_old[k], d_new[k], dirs[k]) and armed[k] and not cand
+        top, g_top, go = 1.0, g_new[k], cand
+        if turn:  # a pair of roots around an extremum inside the step: bracket up to the extremum
+            x_ext, g_ext, hit = _extremum(k, dirs[k], y_old, h, Q, P, regime, ytmp, g)
+            if hit:
+                go, top, g_top = True, x_ext, g_ext
+        if go:
+            xk = _locate(k, top, g_old[k], g_top, dirs[k], armed[k], x_min, y_old, h, Q, P, regime, ytmp, g)
+            if xk < best_x:
+                best_x, best_k = xk, k
+    if best_k >= 0 and best_x > 0.0:  # re-check every event at the earliest one
+        g_at = np.empty(_N_EV)
+        for _ in range(_N_EV):
+            _value(best_x, -1, y_old, h, Q, P, regime, ytmp, g_at)
+            changed = False
+            for k in range(_N_EV):
+                if on[k] and k != best_k and _candidate(g_old[k], g_at[k], dirs[k], armed[k]):
+                    xk = _locate(k, best_x, g_old[k], g_at[k], dirs[k], armed[k], x_min, y_old, h, Q, P,
+                                 regime, ytmp, g)  # fmt: skip
+                    if xk < best_x:
+                        best_x, best_k, changed = xk, k, True
+            if not changed or not best_x > 0.0:
+                break
+    return best_x, best_k
+
+
+# ---- one stage of one impact ----------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _rms_scaled(x, scale):
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += (x[i] / scale[i]) ** 2
+    return np.sqrt(s / x.shape[0])
+
+
+@numba.njit(cache=True)
+def _finite(x):
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _initial_step(t0, y0, f0, P, regime, t_bound, rtol, atol, tmp, f1):
+    """scipy's ``select_initial_step`` (Hairer, Norsett & Wanner II.4)."""
+    n = y0.shape[0]
+    interval = max(t_bound - t0, 0.0)
+    scale = np.empty(n)
+    for i in range(n):
+        scale[i] = atol[i] + abs(y0[i]) * rtol
+    d0, d1 = _rms_scaled(y0, scale), _rms_scaled(f0, scale)
+    h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / max(d1, TINY)
+    h0 = min(h0, interval)
+    for i in range(n):
+        tmp[i] = y0[i] + h0 * f0[i]
+    kn.rhs_point(tmp[0], tmp[1], P, regime, f1)
+    for i in range(n):
+        tmp[i] = f1[i] - f0[i]
+    d2 = _rms_scaled(tmp, scale) / max(h0, TINY)
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(max(d1, d2), TINY)) ** _INIT_EXP
+    return min(min(100.0 * h0, h1), interval)
+
+
+@numba.njit(cache=True)
+def _ev_slopes(y_end, back, f_end, P, regime, g_end, tmp, g_back, d):
+    """The events' slopes at a point, per unit fraction of the step (:func:`impact.events.slopes`):
+    ``(g(y_end) - g(y_end - back f_end)) / SLOPE_STEP`` (``back < 0``: ahead of the point)."""
+    for i in range(y_end.shape[0]):
+        tmp[i] = y_end[i] - back * f_end[i]
+    kn.events_point(tmp[0], tmp[1], P, regime, g_back)
+    for k in range(_N_EV):
+        d[k] = (g_end[k] - g_back[k]) / SLOPE_STEP
+
+
+@numba.njit(cache=True)
+def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_out, info, hist, hist_n, on):
+    """Integrate one impact's stage from ``(t0, y0)`` to its first terminal event (module docstring).
+
+    Returns ``(t, status, nfev, nsteps, kind)``; the state at the stop goes to ``y_out``; ``info`` gets
+    ``(t, h, v)`` of a non-finite right-hand side; accepted points go to ``hist`` (rows ``t, y``) while
+    it has room, their number to ``hist_n[0]``; only the events ``on`` (booleans) can fire."""
+    n = y0.shape[0]
+    dirs = kn.DIRECTIONS[0] if P[kn.P_STAGE] == 1.0 else kn.DIRECTIONS[1]
+    K = np.empty((_NS + 1, n))
+    y = y0.copy()
+    y_new = np.empty(n)
+    tmp = np.empty(n)
+    scale = np.empty(n)
+    err = np.empty(n)
+    g_old, g_new, g_tmp = np.empty(_N_EV), np.empty(_N_EV), np.empty(_N_EV)
+    d_old, d_new = np.empty(_N_EV), np.empty(_N_EV)
+    armed = np.empty(_N_EV, dtype=np.bool_)
+    Q = np.empty((n, 4))
+    t = t0
+    y_out[:] = y0
+    kn.rhs_point(y[0], y[1], P, regime, K[0])
+    nfev = 1
+    if not _finite(K[0]):
+        info[0], info[1], info[2] = t0, y0[0], y0[1]
+        return t0, -3, nfev, 0, _KIND_NONFINITE
+    kn.events_point(y[0], y[1], P, regime, g_old)
+    for k in range(_N_EV):
+        armed[k] = _armed_side(g_old[k], dirs[k])
+    h_abs = _initial_step(t0, y, K[0], P, regime, t_bound, rtol, atol, tmp, K[1])
+    nfev += 1
+    _ev_slopes(y, -SLOPE_STEP * h_abs, K[0], P, regime, g_old, tmp, g_new, d_old)
+    for k in range(_N_EV):  # the slope at the start looks ahead: (g(y + tau f) - g(y)) / SLOPE_STEP
+        d_old[k] = -d_old[k]
+    rejected = False
+    steps = 0
+    n_hist = hist.shape[0]
+    if n_hist > 0:
+        hist[0, 0] = t
+        hist[0, 1:] = y
+        hist_n[0] = 1
+    while True:
+        if steps >= max_steps:
+            return t, -2, nfev, steps, _KIND_STEPS
+        if nfev >= max_nfev:
+            return t, -2, nfev, steps, _KIND_NFEV
+        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+        h = min(h_abs, t_bound - t)
+        if not (h >= min_step):
+            return t, -3, nfev, steps, _KIND_UNDERFLOW
+        # one trial step
+        for s in range(1, _NS):
+            for i in range(n):
+                acc_ = 0.0
+                for q in range(s):
+                    acc_ += _A[s, q] * K[q, i]
+                tmp[i] = y[i] + h * acc_
+            kn.rhs_point(tmp[0], tmp[1], P, regime, K[s])
+            if not _finite(K[s]):
+                info[0], info[1], info[2] = t + _C[s] * h, tmp[0], tmp[1]
+                return t, -3, nfev + _NS, steps, _KIND_NONFINITE
+        for i in range(n):
+            acc_ = 0.0
+            for q in range(_NS):
+                acc_ += _B[q] * K[q, i]
+            y_new[i] = y[i] + h * acc_
+        kn.rhs_point(y_new[0], y_new[1], P, regime, K[_NS])
+        nfev += _NS
+        if not _finite(K[_NS]):
+            info[0], info[1], info[2] = t + h, y_new[0], y_new[1]
+            return t, -3, nfev, steps, _KIND_NONFINITE
+        # scipy's error norm and step-size rule
+        for i in range(n):
+            e = 0.0
+            for q in range(_NS + 1):
+                e += _E[q] * K[q, i]
+            err[i] = h * e
+            scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
+        en = _rms_scaled(err, scale)
+        if en < 1.0:
+            fac = _MAX_FACTOR if en == 0.0 else min(_MAX_FACTOR, _SAFETY * en**_ERR_EXP)
+            if rejected:
+                fac = min(1.0, fac)
+            h_abs = h * fac
+            rejected = False
+        else:
+            h_abs = h * max(_MIN_FACTOR, _SAFETY * en**_ERR_EXP)
+            rejected = True
+            continue
+        # accepted: events at the step's end and their slopes
+        kn.events_point(y_new[0], y_new[1], P, regime, g_new)
+        _ev_slopes(y_new, SLOPE_STEP * h, K[_NS], P, regime, g_new, tmp, g_tmp, d_new)
+        steps += 1
+        search = False
+        for k in range(_N_EV):
+            cand = _candidate(g_old[k], g_new[k], dirs[k], armed[k]) and on[k]
+            if cand or (_turning(d_old[k], d_new[k], dirs[k]) and armed[k] and on[k]):
+                search = True
+        if search:
+            for i in range(n):
+                for c in range(4):
+                    s_ = 0.0
+                    for q in range(_NS + 1):
+                        s_ += K[q, i] * _P[q, c]
+                    Q[i, c] = s_
+            x_min = 4.0 * _EPS * (abs(t) + abs(h)) / abs(h) + 4.0 * _EPS
+            x, k_ev = _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y, h, Q, P, regime, tmp,
+                                   g_tmp, on)  # fmt: skip
+            if k_ev >= 0:
+                _dense(x, y, h, Q, y_out)
+                t_ev = t + x * h
+                if hist_n[0] < n_hist:
+                    hist[hist_n[0], 0] = t_ev
+                    hist[hist_n[0], 1:] = y_out
+                    hist_n[0] += 1
+                return t_ev, k_ev, nfev, steps, _KIND_NONE
+        for k in range(_N_EV):
+            armed[k] = armed[k] or _armed_side(g_new[k], dirs[k])
+            d_old[k] = d_new[k]
+            g_old[k] = g_new[k]
+        t = t + h
+        y[:] = y_new
+        K[0, :] = K[_NS]
+        y_out[:] = y
+        if hist_n[0] < n_hist:
+            hist[hist_n[0], 0] = t
+            hist[hist_n[0], 1:] = y
+            hist_n[0] += 1
+        if t >= t_bound:
+            return t, -1, nfev, steps, _KIND_NONE
+
+
+@numba.njit(cache=True, parallel=True)
+def solve_columns(t0, Y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, t_out, Y_out, status, nfev,
+                  nsteps, kind, info, on):  # fmt: skip
+    """:func:`_solve_one` for every impact (row ``j`` of ``P`` ``(n, N_PAR)``, column ``j`` of ``Y0``),
+    in parallel (``prange``). Outputs are filled per impact."""
+    n = Y0.shape[1]
+    for j in prange(n):
+        y_out = np.empty(Y0.shape[0])
+        inf = np.empty(3)
+        hist = np.empty((0, Y0.shape[0] + 1))
+        hn = np.zeros(1, dtype=np.int64)
+        y0, at = Y0[:, j].copy(), atol[:, j].copy()
+        t, st, nf, ns, kd = _solve_one(t0[j], y0, P[j], regime[j], rtol, at, t_bound, max_steps[j],
+                                       max_nfev[j], y_out, inf, hist, hn, on)  # fmt: skip
+        t_out[j], status[j], nfev[j], nsteps[j], kind[j] = t, st, nf, ns, kd
+        Y_out[:, j] = y_out
+        info[:, j] = inf
+
+
+@numba.njit(cache=True)
+def _solve_one_history(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_out, info, hist, hist_n,
+                       on):  # fmt: skip
+    """:func:`_solve_one` called from Python for one impact with a history buffer."""
+    return _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_out, info, hist, hist_n,
+                      on)
+
+
+#: The history buffer of one impact's stage [accepted points] (``history=True`` only; past it the
+#: history stops growing, the solve goes on).
+HISTORY_CAPACITY = 100_000
+
+
+def _message(kind: int, nf_lim: float, info) -> str:
+    if kind == _KIND_STEPS:
+        return "step limit"
+    if kind == _KIND_NFEV:
+        return f"evaluation limit ({nf_lim:.0f} right-hand-side evaluations)"
+    if kind == _KIND_UNDERFLOW:
+        return "step size underflow"
+    if kind == _KIND_NONFINITE:
+        return non_finite_message(info[0], np.array([info[1], info[2]]))
+    return ""
 
 
 class BatchBackend:
-    """Vectorised Dormand-Prince 5(4) with per-impact step control (see the module docstring).
+    """The compiled Dormand-Prince 5(4) across a batch (see the module docstring).
 
-    Follows :class:`impact.solvers.Backend`; ``t0``, ``max_steps`` and ``max_nfev`` may be arrays of
-    shape ``(N,)`` (impacts restarting a stage after a regime switch at their own times).
+    Follows :class:`impact.solvers.Backend` for the model's stages: ``fun`` must be
+    :func:`impact.model.rhs` and ``events`` the stage's :data:`impact.model.STAGE_EVENTS` (the compiled
+    kernels stand for them); ``t0``, ``max_steps`` and ``max_nfev`` may be arrays of shape ``(N,)``.
     """
 
     name = "batch"
@@ -161,219 +498,56 @@ class BatchBackend:
         deadline: float | None = None,
     ) -> StageSolution:
         """Integrate every column of ``y0`` to its first terminal event, ``t_bound`` or a bound."""
-        direction = np.array([getattr(ev, "direction", 0) for ev in events])
-        run, out = self._start(fun, t0, y0, params, events, t_bound, float(rtol), atol, max_steps, max_nfev,
-                               history)  # fmt: skip
-        while run.idx.size:
-            h = self._retire_at_limits(run, out, t_bound, deadline)
-            if h is None:
-                break
-            t_new, y_new, f_new, K, bad = self._step(fun, run, h)
-            out.nfev[run.idx] += _N_STAGES
-            if bad.any():  # a non-finite right-hand side ends the impact, with the point where it was
-                out.stop(run.idx[bad], run.t[bad], run.y[:, bad], FAILED, self._non_finite(run, h, K, bad))
-                keep = ~bad
-                run.keep(keep)
-                t_new, y_new, f_new, K, h = t_new[keep], y_new[:, keep], f_new[:, keep], K[..., keep], h[keep]
-                if not run.idx.size:
-                    break
-            acc = self._control(run, h, y_new, K, float(rtol))
-            m = run.idx.size
-            g_new = _event_values(events, t_new, y_new, run.p, m)
-            back = SLOPE_STEP * h
-            d_new = slopes(g_new, _event_values(events, t_new - back, y_new - back * f_new, run.p, m))
-            search = to_search(run.g_old, g_new, direction[:, None], run.armed, run.d_old, d_new) & acc
-            run.steps += acc
-            out.nsteps[run.idx] += acc
-            fired_col = search.any(axis=0)
-            if fired_col.any():
-                fired_col = self._stop_at_events(events, direction, run, out, fired_col, h, K, g_new, d_new)
-            if history:
-                keep = np.nonzero(acc & ~fired_col)[0]
-                out.record(run.idx[keep], t_new[keep], y_new[:, keep])
-            run.armed = np.where(acc, run.armed | armed_side(g_new, direction[:, None]), run.armed)
-            run.d_old = np.where(acc, d_new, run.d_old)
-            self._advance(run, out, acc, fired_col, t_new, y_new, f_new, g_new, t_bound)
-        return out.solution()
+        from . import model
 
-    def _start(self, fun, t0, y0, params, events, t_bound, rtol, atol, max_steps, max_nfev, history):
-        """The outputs (full width) and the working set of a solve, with the first evaluations; impacts
-        whose right-hand side is not finite at the start have failed already."""
-        y0 = np.asarray(y0, dtype=float)
+        stage = int(params["stage"])
+        known = model.STAGE_EVENTS[stage]
+        if fun is not model.rhs or any(ev not in known for ev in events):
+            raise ValueError("the compiled integrator solves the model's stages only (rhs, STAGE_EVENTS)")
+        on = np.array([ev in events for ev in known])
+        position = np.array([list(events).index(ev) if ev in events else -1 for ev in known])
+        y0 = np.ascontiguousarray(y0, dtype=float)
         n_state, n = y0.shape
-        t_start = np.broadcast_to(np.asarray(t0, dtype=float), (n,)).copy()
-        limit = np.broadcast_to(np.asarray(max_steps), (n,)).astype(np.int64)
-        nf_lim = np.broadcast_to(np.asarray(np.inf if max_nfev is None else max_nfev, dtype=float), (n,))
+        t0s = np.ascontiguousarray(np.broadcast_to(np.asarray(t0, dtype=float), (n,)))
+        steps = np.ascontiguousarray(np.broadcast_to(np.asarray(max_steps, dtype=np.int64), (n,)))
+        nf = np.inf if max_nfev is None else max_nfev
+        nf_lim = np.broadcast_to(np.asarray(nf, dtype=float), (n,))
+        nf_int = np.ascontiguousarray(np.minimum(nf_lim, 2.0**62).astype(np.int64))
         atol = np.asarray(atol, dtype=float)
-        if atol.ndim == 1:
-            atol = atol[:, None]
-        atol_full = np.ascontiguousarray(np.broadcast_to(atol, (n_state, n)), dtype=float)
-        hist = [([t_start[j]], [y0[:, j].copy()]) for j in range(n)] if history else None
-        out = _Stops(t_start.copy(), y0.copy(), np.full(n, T_BOUND, dtype=int), np.zeros(n, dtype=np.int64),
-                     np.zeros(n, dtype=np.int64), hist, [""] * n)  # fmt: skip
-        idx = np.arange(n)
-        p = take_columns(params, idx, n)
-        t, y = t_start.copy(), y0.copy()
-        f = fun(t, y, p)
-        out.nfev += 1
-        g0 = _event_values(events, t, y, p, n)
-        direction = np.array([getattr(ev, "direction", 0) for ev in events]).reshape(-1, 1)
-        run = _Running(p, idx=idx, t=t, y=y, f=f, h_abs=np.zeros(n), rejected=np.zeros(n, dtype=bool),
-                       steps=np.zeros(n, dtype=np.int64), lim=limit.copy(), nf_lim=nf_lim.copy(), g_old=g0,
-                       d_old=np.full_like(g0, np.nan), armed=armed_side(g0, direction),
-                       at=atol_full)  # fmt: skip
-        bad = ~np.all(np.isfinite(f), axis=0)
-        if bad.any():
-            why = [non_finite_message(t[j], y[:, j]) for j in idx[bad]]
-            out.stop(idx[bad], t[bad], y[:, bad], FAILED, why)
-            run.keep(~bad)
-        if run.idx.size:
-            run.h_abs = self._initial_step(fun, run.t, run.y, run.f, run.p, t_bound, rtol, run.at)
-            out.nfev[run.idx] += 1
-            tau = SLOPE_STEP * run.h_abs  # the events' slopes at the start (only their sign is used)
-            ahead = _event_values(events, run.t + tau, run.y + tau * run.f, run.p, run.idx.size)
-            run.d_old = slopes(ahead, run.g_old)
-        return run, out
-
-    @staticmethod
-    def _retire_at_limits(run: _Running, out: _Stops, t_bound: float, deadline: float | None):
-        """Stop the impacts at a bound (accepted steps, evaluations, the wall clock) or whose step
-        underflows; the next trial step of the others (``None`` when none is left)."""
-        finish = np.zeros(run.idx.size, dtype=bool)
+        atol = atol[:, None] if atol.ndim == 1 else atol
+        atol = np.ascontiguousarray(np.broadcast_to(atol, (n_state, n)), dtype=float)
+        P = np.ascontiguousarray(kn.pack(params, n).T)
+        regime = np.ascontiguousarray(np.broadcast_to(np.asarray(params["regime"], dtype=float), (n,)))
+        t_out, y_out = t0s.copy(), y0.copy()
+        status = np.full(n, T_BOUND, dtype=np.int64)
+        nfev, nsteps, kind = (np.zeros(n, dtype=np.int64) for _ in range(3))
+        info = np.zeros((3, n))
+        hist = None
         if deadline is not None and time.monotonic() > deadline:
-            out.stop(run.idx, run.t, run.y, STEP_LIMIT, "wall-clock limit")
-            return None
-        for over, why in ((run.steps >= run.lim, "step limit"), (out.nfev[run.idx] >= run.nf_lim, None)):
-            over &= ~finish
-            if over.any():
-                msg = why or [f"evaluation limit ({x:.0f} right-hand-side evaluations)"
-                              for x in run.nf_lim[over]]  # fmt: skip
-                out.stop(run.idx[over], run.t[over], run.y[:, over], STEP_LIMIT, msg)
-                finish |= over
-        min_step = 10.0 * np.abs(np.nextafter(run.t, np.inf) - run.t)
-        h = np.minimum(run.h_abs, t_bound - run.t)
-        tiny_step = ~(h >= min_step) & ~finish  # a NaN step is no step either
-        if tiny_step.any():
-            out.stop(run.idx[tiny_step], run.t[tiny_step], run.y[:, tiny_step], FAILED, "step size underflow")
-            finish |= tiny_step
-        if finish.all():
-            return None
-        if finish.any():
-            run.keep(~finish)
-            h = h[~finish]
-        return h
-
-    @staticmethod
-    def _step(fun, run: _Running, h):
-        """One trial Dormand-Prince step of every running impact: ``t_new, y_new, f_new``, the stage
-        derivatives ``K`` (shape ``(7, n_state, m)``, the last one ``f_new``) and the columns whose
-        right-hand side was not finite at one of the stages."""
-        n_state, m = run.y.shape
-        K = np.empty((_N_STAGES + 1, n_state, m))
-        K2 = K.reshape(_N_STAGES + 1, n_state * m)
-        K[0] = run.f
-        for s in range(1, _N_STAGES):
-            dy = (_A[s, :s] @ K2[:s]).reshape(n_state, m) * h
-            K[s] = fun(run.t + _C[s] * h, run.y + dy, run.p)
-        y_new = run.y + h * (_B @ K2[:_N_STAGES]).reshape(n_state, m)
-        t_new = run.t + h
-        f_new = fun(t_new, y_new, run.p)
-        K[_N_STAGES] = f_new
-        bad = ~np.all(np.isfinite(K), axis=(0, 1))
-        return t_new, y_new, f_new, K, bad
-
-    @staticmethod
-    def _non_finite(run: _Running, h, K, bad) -> list[str]:
-        """The failure messages of the columns ``bad``: the time and state of the first stage of the
-        step whose right-hand side was not finite."""
-        ts, ys = [], []
-        for j in np.nonzero(bad)[0]:
-            s = int(np.argmax(~np.all(np.isfinite(K[:, :, j]), axis=1)))
-            if s < _N_STAGES:
-                ts.append(run.t[j] + _C[s] * h[j])
-                ys.append(run.y[:, j] + h[j] * (_A[s, :s] @ K[:s, :, j]))
-            else:
-                ts.append(run.t[j] + h[j])
-                ys.append(run.y[:, j] + h[j] * (_B @ K[:_N_STAGES, :, j]))
-        return [non_finite_message(t, y) for t, y in zip(ts, ys, strict=True)]
-
-    @staticmethod
-    def _control(run: _Running, h, y_new, K, rtol: float) -> np.ndarray:
-        """The error norm and scipy's RK45 step-size rule, per impact: sets the next ``h_abs`` and the
-        rejection flags, returns which steps are accepted."""
-        n_state, m = run.y.shape
-        scale = run.at + np.maximum(np.abs(run.y), np.abs(y_new)) * rtol
-        err = _rms(h * (_E @ K.reshape(_N_STAGES + 1, n_state * m)).reshape(n_state, m) / scale)
-        acc = err < 1.0
-        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-            fac_acc = np.where(err == 0.0, _MAX_FACTOR, np.minimum(_MAX_FACTOR, _SAFETY * err**_ERR_EXP))
-            fac_acc = np.where(run.rejected, np.minimum(1.0, fac_acc), fac_acc)
-            fac_rej = np.maximum(_MIN_FACTOR, _SAFETY * err**_ERR_EXP)
-        run.h_abs = np.where(acc, h * fac_acc, h * fac_rej)
-        run.rejected = ~acc
-        return acc
-
-    def _stop_at_events(self, events, direction, run: _Running, out: _Stops, fired_col, h, K, g_new, d_new):
-        """Locate the first event of the step for the columns ``fired_col``
-        (:func:`impact.events.first_event`) and stop those impacts there; returns the columns that
-        stopped."""
-        c = np.nonzero(fired_col)[0]
-        Q = np.tensordot(K[:, :, c], _P, axes=(0, 0))  # (n_state, nc, 4)
-        hc, tc, yc, pc = h[c], run.t[c], run.y[:, c], _subset(run.p, c)
-
-        def value(x, pos, k=None):
-            y = yc[:, pos] + hc[pos] * _dense(Q[:, pos], x)
-            evs = events if k is None else (events[k],)
-            vals = _event_values(evs, tc[pos] + x * hc[pos], y, _subset(pc, pos), pos.size)
-            return vals if k is None else vals[0]
-
-        x, k = first_event(value, run.g_old[:, c], g_new[:, c], direction, run.armed[:, c],
-                           resolution(tc, hc), run.d_old[:, c], d_new[:, c])  # fmt: skip
-        hit = k >= 0
-        x, k, cs = x[hit], k[hit], c[hit]
-        t_ev = tc[hit] + x * hc[hit]
-        y_ev = yc[:, hit] + hc[hit] * _dense(Q[:, hit], x)
-        out.stop(run.idx[cs], t_ev, y_ev, k)
-        if out.hist is not None:
-            out.record(run.idx[cs], t_ev, y_ev)
-        stopped = np.zeros_like(fired_col)
-        stopped[cs] = True
-        return stopped
-
-    @staticmethod
-    def _advance(run: _Running, out: _Stops, acc, fired_col, t_new, y_new, f_new, g_new, t_bound) -> None:
-        """Move the accepted impacts forward; stop those at ``t_bound``; drop every stopped one."""
-        if acc.all():
-            run.t, run.y, run.f, run.g_old = t_new, y_new, f_new, g_new
-        else:
-            run.t = np.where(acc, t_new, run.t)
-            run.y = np.where(acc, y_new, run.y)
-            run.f = np.where(acc, f_new, run.f)
-            run.g_old = np.where(acc, g_new, run.g_old)
-        at_bound = acc & (run.t >= t_bound) & ~fired_col
-        if at_bound.any():
-            out.stop(run.idx[at_bound], run.t[at_bound], run.y[:, at_bound], T_BOUND)
-        done = fired_col | at_bound
-        if done.any():
-            run.keep(~done)
-
-    @staticmethod
-    def _initial_step(fun, t0, y0, f0, p, t_bound, rtol, atol):
-        """scipy's ``select_initial_step`` (Hairer, Norsett & Wanner II.4), per column."""
-        interval = np.maximum(t_bound - t0, 0.0)
-        scale = atol + np.abs(y0) * rtol
-        d0, d1 = _rms(y0 / scale), _rms(f0 / scale)
-        h0 = np.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / np.maximum(d1, TINY))
-        h0 = np.minimum(h0, interval)
-        f1 = fun(t0 + h0, y0 + h0 * f0, p)
-        d2 = _rms((f1 - f0) / scale) / np.maximum(h0, TINY)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            h1 = np.where(
-                (d1 <= 1e-15) & (d2 <= 1e-15),
-                np.maximum(1e-6, h0 * 1e-3),
-                (0.01 / np.maximum(np.maximum(d1, d2), TINY)) ** (1.0 / (RK45.error_estimator_order + 1)),
-            )
-        return np.minimum(np.minimum(100 * h0, h1), interval)
+            status[:] = STEP_LIMIT
+            return StageSolution(t_out, y_out, status, nfev, nsteps, None, ["wall-clock limit"] * n)
+        if history:
+            hist = []
+            for j in range(n):
+                buf = np.empty((min(int(steps[j]) + 2, HISTORY_CAPACITY), n_state + 1))
+                hn = np.zeros(1, dtype=np.int64)
+                yj, inf = np.empty(n_state), np.empty(3)
+                res = _solve_one_history(t0s[j], y0[:, j].copy(), P[j], regime[j], float(rtol),
+                                         atol[:, j].copy(), float(t_bound), steps[j], nf_int[j], yj, inf, buf,
+                                         hn, on)  # fmt: skip
+                t_out[j], status[j], nfev[j], nsteps[j], kind[j] = res
+                y_out[:, j], info[:, j] = yj, inf
+                hist.append((buf[: hn[0], 0].copy(), buf[: hn[0], 1:].T.copy()))
+            fired = status >= 0
+            status[fired] = position[status[fired]]
+        elif n:
+            solve_columns(t0s, y0, P, regime, float(rtol), atol, float(t_bound), steps, nf_int, t_out, y_out,
+                          status, nfev, nsteps, kind, info, on)  # fmt: skip
+        fired = status >= 0
+        status[fired] = position[status[fired]]  # the index in the caller's list of events
+        msgs = [_message(int(kind[j]), float(nf_lim[j]), info[:, j]) if kind[j] else "" for j in range(n)]
+        return StageSolution(t_out, y_out, status.astype(int), nfev, nsteps, hist, msgs)
 
 
+assert (FAILED, STEP_LIMIT, T_BOUND) == (-3, -2, -1)  # the codes the compiled solve returns
 register_backend("batch", BatchBackend())
