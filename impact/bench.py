@@ -31,12 +31,15 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
+import numba
 import numpy as np
 from scipy import integrate
 
 from . import forces as fl
+from .bench_baseline import simulate_many
 from .chain import BatchResult, simulate_batch
 from .model import IMPACT_KEYS
 from .solvers import FAILED, T_BOUND, GuardedRhs, SolveStopped, StageSolution, take
@@ -56,6 +59,11 @@ __all__ = [
 ]
 
 SCIPY_METHODS = ("RK45", "DOP853", "Radau", "LSODA")
+#: The honest baseline's name in the table: a per-impact solve_ivp(RK45) loop over a plain-float
+#: right-hand side (:mod:`impact.bench_baseline`); "RK45" is the package's reference path.
+USER = "user"
+#: The package's reference path timed in the headline on this many impacts (extrapolated, said so).
+PACKAGE_SAMPLE = 500
 #: The rtol of the tight reference of :func:`outcome_check`.
 REFERENCE_RTOL = 1e-11
 TOLERANCES = (1e-4, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
@@ -153,7 +161,14 @@ def rel_error(x, ref, v0) -> np.ndarray:
     return np.abs(x - ref) / den
 
 
+def _user_loop(imp, rtol: float) -> SimpleNamespace:
+    """The honest baseline (:func:`impact.bench_baseline.simulate_many`) as a result namespace."""
+    return SimpleNamespace(**simulate_many(imp, rtol))
+
+
 def _run(method: str, imp, rtol: float):
+    if method == USER:
+        return _user_loop(imp, rtol)
     if method == "batch":
         return simulate_batch(imp, rtol=rtol)
     if method.startswith("solve_ivp:"):
@@ -187,7 +202,7 @@ def _timed(fn, repeats: int) -> tuple[float, Any]:
 def work_precision(
     n_scenes: int = 32,
     tolerances: Sequence[float] = TOLERANCES,
-    methods: Sequence[str] = (*SCIPY_METHODS, "batch"),
+    methods: Sequence[str] = (USER, *SCIPY_METHODS, "batch"),
     repeats: int = 3,
     seed: int = 2026,
     n_impacts: int = 10_000,
@@ -205,7 +220,7 @@ def work_precision(
     log(f"references at rtol 1e-12 on {n_scenes} impacts: {time.perf_counter() - t0:.1f} s")
     rows = []
     for method in methods:
-        name = method if method == "batch" else f"solve_ivp:{method}"
+        name = method if method in ("batch", USER) else f"solve_ivp:{method}"
         ref = ref_rad if method == "DOP853" else ref_dop
         for tol in tolerances:
             sec, res = _timed(lambda name=name, tol=tol: _run(name, imp, tol), repeats)
@@ -241,62 +256,106 @@ def _pick(rows, method, target) -> dict[str, Any] | None:
     return max(ok, key=lambda r: r["rtol"]) if ok else None
 
 
-def _operating_points(rows: list[dict[str, Any]]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The baseline's row (RK45 at the loosest rtol within :data:`TARGET_ERROR`, else its most accurate)
-    and the fast integrator's (the loosest rtol with equal or better error, else its most accurate)."""
-    base = _pick(rows, "RK45", TARGET_ERROR)
+def _operating_points(rows: list[dict[str, Any]]) -> tuple[dict[str, Any], dict[str, Any], dict | None]:
+    """The baseline's row (the honest user loop at the loosest rtol within :data:`TARGET_ERROR`, else its
+    most accurate: the tolerance scan), the fast integrator's (the loosest rtol with equal or better
+    error, else its most accurate) and the package reference path's RK45 at the baseline's rtol."""
+    user = USER if any(r["method"] == USER for r in rows) else "RK45"
+    base = _pick(rows, user, TARGET_ERROR)
     if base is None:
-        base = min((r for r in rows if r["method"] == "RK45"), key=lambda r: r["error"])
+        base = min((r for r in rows if r["method"] == user), key=lambda r: r["error"])
     fast = _pick(rows, "batch", base["error"] * (1 + _TIE))
     if fast is None:
         fast = min((r for r in rows if r["method"] == "batch"), key=lambda r: r["error"])
-    return base, fast
+    package = [r for r in rows if r["method"] == "RK45" and r["rtol"] == base["rtol"]]
+    return base, fast, (package[0] if package and user == USER else None)
 
 
 @dataclass
 class _Timings:
-    """Wall and CPU seconds of the fast sweep's repeats and of the baseline loop (summed over parts)."""
+    """Wall and CPU seconds of the fast sweep's repeats (all threads, one thread) and of the loops."""
 
     fast_wall: list[float] = field(default_factory=list)
     fast_cpu: list[float] = field(default_factory=list)
+    single_wall: list[float] = field(default_factory=list)
     base_wall: float = 0.0
     base_cpu: float = 0.0
+    package_wall: float = 0.0
+    package_cpu: float = 0.0
 
 
-def _interleaved(imp, loop_idx, base_rtol: float, fast_rtol: float, log) -> tuple[Any, list[Any], _Timings]:
-    """Both in the same run, interleaved so that a change of the machine's load hits both: the fast
-    sweep (all of ``imp``) runs before, between the halves of and after the baseline loop (over
-    ``loop_idx``). Returns the first fast result, the baseline's parts and the timings."""
+def _interleaved(imp, loop_idx, pkg_idx, base_rtol: float, fast_rtol: float, log):
+    """All in the same run, interleaved so that a change of the machine's load hits every one: the fast
+    sweep (all of ``imp``; all threads, then one) runs before, between the halves of and after the
+    honest baseline loop (over ``loop_idx``), and the package's reference path over ``pkg_idx``.
+    Returns the first fast result, the baseline's parts, the package loop's result and the timings."""
     n = imp["v0"].size
     full = {k: imp[k] for k in IMPACT_KEYS}
-    rk = SolveIvpBackend("RK45")
     tm = _Timings()
     base_parts = []
+    threads = numba.get_num_threads()
 
     def run_fast():
         w, c = time.perf_counter(), time.process_time()
         res = _fast_blocks(full, fast_rtol)
         tm.fast_wall.append(time.perf_counter() - w)
         tm.fast_cpu.append(time.process_time() - c)
+        numba.set_num_threads(1)
+        try:
+            w1 = time.perf_counter()
+            _fast_blocks(full, fast_rtol)
+            tm.single_wall.append(time.perf_counter() - w1)
+        finally:
+            numba.set_num_threads(threads)
         log(
-            f"fast batch integrator (blocks of {DEFAULT_CHUNK}, as impact sweep runs), "
-            f"rtol {fast_rtol:g}: {n} impacts in {tm.fast_wall[-1]:.2f} s (cpu {tm.fast_cpu[-1]:.2f} s)"
+            f"fast compiled integrator (blocks of {DEFAULT_CHUNK}, as impact sweep runs), "
+            f"rtol {fast_rtol:g}: "
+            f"{n} impacts in {tm.fast_wall[-1]:.3f} s on {threads} threads (cpu {tm.fast_cpu[-1]:.3f} s),"
+            " "
+            f"{tm.single_wall[-1]:.3f} s on 1 thread"
         )
         return res
 
     res_fast = run_fast()
     for half in np.array_split(loop_idx, 2):
         w, c = time.perf_counter(), time.process_time()
-        base_parts.append(simulate_batch({k: imp[k][half] for k in IMPACT_KEYS}, rtol=base_rtol, method=rk))
+        base_parts.append(_user_loop({k: imp[k][half] for k in IMPACT_KEYS}, base_rtol))
         tm.base_wall += time.perf_counter() - w
         tm.base_cpu += time.process_time() - c
         done_n = sum(np.size(r.v0) for r in base_parts)
-        log(
-            f"solve_ivp(RK45) loop, rtol {base_rtol:g}: {done_n} of {loop_idx.size} impacts, "
-            f"{tm.base_wall:.1f} s so far"
-        )
+        log(f"user solve_ivp(RK45) loop, rtol {base_rtol:g}: {done_n} of {loop_idx.size} impacts, "
+            f"{tm.base_wall:.1f} s so far")  # fmt: skip
         run_fast()
-    return res_fast, base_parts, tm
+    w, c = time.perf_counter(), time.process_time()
+    package = simulate_batch({k: imp[k][pkg_idx] for k in IMPACT_KEYS}, rtol=base_rtol,
+                             method=SolveIvpBackend("RK45"))  # fmt: skip
+    tm.package_wall, tm.package_cpu = time.perf_counter() - w, time.process_time() - c
+    log(f"package reference path, solve_ivp(RK45) over impact.model.rhs, rtol {base_rtol:g}: "
+        f"{pkg_idx.size} impacts in {tm.package_wall:.1f} s")  # fmt: skip
+    return res_fast, base_parts, package, tm
+
+
+def jit_cost(log=print) -> dict[str, float]:
+    """The JIT's cost, in two fresh processes that run one small batch: the first with an empty numba
+    cache (it compiles everything), the second with that cache (it only loads it) [s, wall]."""
+    import subprocess
+    import tempfile
+
+    code = ("import time; t = time.perf_counter(); from impact.chain import simulate_batch; "
+            "from impact.scene import Scene; simulate_batch(Scene.make('M50', delta=5e-4).params()); "
+            "print(time.perf_counter() - t)")  # fmt: skip
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for key in ("first_process_seconds", "cached_process_seconds"):
+            run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                                 check=True)  # fmt: skip
+            out[key] = float(run.stdout.strip().splitlines()[-1])
+    out["compile_seconds"] = out["first_process_seconds"] - out["cached_process_seconds"]
+    log(f"JIT: a fresh process with an empty numba cache takes {out['first_process_seconds']:.1f} s to "
+        f"import and run one impact, with the cache {out['cached_process_seconds']:.1f} s (compile cost "
+        f"{out['compile_seconds']:.1f} s, paid once per machine and source change)")
+    return out
 
 
 def headline(
@@ -306,8 +365,8 @@ def headline(
     seed: int = 7,
     log=print,
 ) -> dict[str, Any]:
-    """Time the headline sweep both ways (see the module docstring); returns the JSON-ready result."""
-    base, fast = _operating_points(rows)
+    """Time the headline sweep all ways (see the module docstring); returns the JSON-ready result."""
+    base, fast, pkg_row = _operating_points(rows)
     axes = headline_axes(n_impacts)
     imp = grid_parameters(axes)
     n = imp["v0"].size
@@ -315,19 +374,21 @@ def headline(
     loop_idx = np.arange(n)
     if baseline_sample and baseline_sample < n:
         loop_idx = np.sort(rng.choice(n, size=baseline_sample, replace=False))
-    res_fast, base_parts, tm = _interleaved(imp, loop_idx, base["rtol"], fast["rtol"], log)
+    pkg_idx = np.sort(rng.choice(n, size=min(PACKAGE_SAMPLE, n), replace=False))
+    res_fast, base_parts, package, tm = _interleaved(imp, loop_idx, pkg_idx, base["rtol"], fast["rtol"], log)
     res_base_v3 = np.concatenate([r.v3 for r in base_parts])
     res_base_outcome = np.concatenate([r.outcome for r in base_parts])
     base_s = tm.base_wall * n / loop_idx.size
     base_cpu_s = tm.base_cpu * n / loop_idx.size
     fast_s, fast_cpu_s = statistics.median(tm.fast_wall), statistics.median(tm.fast_cpu)
+    single_s = statistics.median(tm.single_wall)
+    pkg_s = tm.package_wall * n / pkg_idx.size
     extrapolated = loop_idx.size < n
     note = f" -> EXTRAPOLATED to {n} impacts: {base_s:.1f} s" if extrapolated else ""
     log(
-        f"solve_ivp(RK45) loop, rtol {base['rtol']:g}: {loop_idx.size} impacts in {tm.base_wall:.1f} s "
+        f"user solve_ivp(RK45) loop, rtol {base['rtol']:g}: {loop_idx.size} impacts in {tm.base_wall:.1f} s "
         f"(cpu {tm.base_cpu:.1f} s){note}"
     )
-    # the two runs of the full sweep agree with each other where both ran
     pos = loop_idx
     agree = float(np.max(rel_error(res_fast.v3[pos], res_base_v3, res_fast.v0[pos])))
     full = {k: imp[k] for k in IMPACT_KEYS}
@@ -343,7 +404,7 @@ def headline(
             "liquid": list(axes["liquid"]),
         },  # fmt: skip
         "baseline": {
-            "method": "solve_ivp(method='RK45') per impact",
+            "method": "solve_ivp(method='RK45') per impact over a plain-float RHS (impact.bench_baseline)",
             "rtol": base["rtol"],
             "seconds": base_s,
             "seconds_measured": tm.base_wall,
@@ -352,18 +413,33 @@ def headline(
             "extrapolated": extrapolated,
             **{k: v for k, v in base.items() if k not in ("method", "rtol")},
         },  # fmt: skip
+        "package_baseline": {
+            "method": "solve_ivp(method='RK45') per impact over impact.model.rhs (the reference path)",
+            "rtol": base["rtol"],
+            "seconds": pkg_s,
+            "seconds_measured": tm.package_wall,
+            "impacts_timed": int(pkg_idx.size),
+            "extrapolated": bool(pkg_idx.size < n),
+            **({k: v for k, v in pkg_row.items() if k not in ("method", "rtol")} if pkg_row else {}),
+        },  # fmt: skip
         "fast": {
-            "method": "impact.batch (vectorised Dormand-Prince 5(4))",
+            "method": "impact.batch (compiled Dormand-Prince 5(4), prange over impacts)",
             "rtol": fast["rtol"],
             "seconds": fast_s,
             "seconds_repeats": tm.fast_wall,
             "cpu_seconds": fast_cpu_s,
+            "threads": int(numba.get_num_threads()),
+            "single_thread_seconds": single_s,
+            "single_thread_repeats": tm.single_wall,
             "impacts_timed": int(n),
             **{k: v for k, v in fast.items() if k not in ("method", "rtol")},
         },  # fmt: skip
         "fast_vs_baseline_v3_max": agree,
         "outcomes_equal_fast_vs_baseline": bool(np.all(res_fast.outcome[pos] == res_base_outcome)),
+        "outcomes_equal_fast_vs_package": bool(np.all(res_fast.outcome[pkg_idx] == package.outcome)),
         "speedup_cpu": base_cpu_s / fast_cpu_s,
+        "speedup_single_core": base_s / single_s,
+        "speedup_vs_package": pkg_s / fast_s,
         "outcome_check": check,
     }
 
@@ -445,8 +521,9 @@ def run_bench(
     repeats: int = 3,
     n_impacts: int = 10_000,
     baseline_sample: int | None = None,
-    methods: Sequence[str] = (*SCIPY_METHODS, "batch"),
+    methods: Sequence[str] = (USER, *SCIPY_METHODS, "batch"),
     quiet: bool = False,
+    jit: bool = True,
 ) -> dict[str, Any]:
     """Run the whole benchmark, write ``impact_bench.{txt,json,png}`` to ``out_dir``, return the result."""
     out = Path(out_dir)
@@ -469,15 +546,20 @@ def run_bench(
     if "dop853_vs_radau_error" in ref_info:
         log(f"reference agreement DOP853 vs Radau at 1e-12: max {ref_info['dop853_vs_radau_error']:.2e}")
     head = headline(rows, n_impacts=n_impacts, baseline_sample=baseline_sample, log=log)
-    b, f = head["baseline"], head["fast"]
+    head["jit"] = jit_cost(log) if jit else None
+    b, f, pk = head["baseline"], head["fast"], head["package_baseline"]
     extra = f" (EXTRAPOLATED from {b['impacts_timed']} impacts)" if b["extrapolated"] else ""
     log(
-        f"HEADLINE {head['n_impacts']} impacts: solve_ivp(RK45) loop at rtol {b['rtol']:g} "
+        f"HEADLINE {head['n_impacts']} impacts: user solve_ivp(RK45) loop at rtol {b['rtol']:g} "
         f"{b['seconds']:.1f} s{extra}"
-        f" vs fast batch at rtol {f['rtol']:g} {f['seconds']:.2f} s (median of 3, interleaved): "
-        f"speedup {head['speedup']:.0f}x (cpu time: {head['speedup_cpu']:.0f}x); "
+        f" vs fast compiled at rtol {f['rtol']:g} {f['seconds']:.3f} s on {f['threads']} threads "
+        f"(median of 3, interleaved): speedup {head['speedup']:.0f}x (cpu time: {head['speedup_cpu']:.0f}x; "
+        f"single thread {f['single_thread_seconds']:.3f} s: {head['speedup_single_core']:.0f}x); "
         f"max relative error baseline {head['baseline_error']:.2e}, fast {head['fast_error']:.2e} "
-        f"(the table's {n_scenes} random impacts of the sweep vs a reference at rtol 1e-12)"
+        f"(the table's {n_scenes} random impacts of the sweep vs a reference at rtol 1e-12); "
+        f"package reference path (solve_ivp over model.rhs) {pk['seconds']:.1f} s (extrapolated from "
+        f"{pk['impacts_timed']}): {head['speedup_vs_package']:.0f}x; misclassified "
+        f"{head['outcome_check']['misclassified']}"
     )  # fmt: skip
     result = {**head, "table": rows, "reference": ref_info, "machine": {"cpus": os.cpu_count(),
               "load_average": list(os.getloadavg())}}  # fmt: skip

@@ -24,6 +24,7 @@ sliding solution [Filippov 1988]); the events are those of :data:`impact.model.S
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from typing import Any
 
@@ -72,6 +73,16 @@ _film_reynolds_excess = fl.film_reynolds_excess.scalar
 _rupture_excess = fl.rupture_excess.scalar
 
 
+#: The values of the parameter vector's entries that stage parameters may leave out (the paper's options).
+PARAM_DEFAULTS = {"buoyancy": 0.0, "ca_max": np.inf}
+
+
+@functools.lru_cache(maxsize=64)
+def flags(terms: tuple[str, ...], stage: float) -> tuple[float, ...]:
+    """The tail of the parameter vector: one flag per work term (active or not), then the stage."""
+    return (*(1.0 if name in terms else 0.0 for name in WORK_TERMS), float(stage))
+
+
 def pack(p: Mapping[str, Any], n: int | None = None) -> np.ndarray:
     """The parameter matrix ``(N_PAR, n)`` of stage parameters ``p`` (:func:`impact.model.stage_params`:
     floats or ``(n,)`` arrays, ``terms`` and ``stage`` static); ``n`` defaults to the arrays' length."""
@@ -81,13 +92,9 @@ def pack(p: Mapping[str, Any], n: int | None = None) -> np.ndarray:
         n = int(np.prod(shape)) if shape else 1
     out = np.empty((N_PAR, n))
     for i, k in enumerate(PARAM_NAMES):
-        default = {"buoyancy": 0.0, "ca_max": np.inf}.get(k)
-        val = p.get(k, default)
+        val = p.get(k, PARAM_DEFAULTS.get(k))
         out[i] = np.broadcast_to(np.asarray(val, dtype=float).reshape(-1), (n,))
-    terms = p["terms"]
-    for k, name in enumerate(WORK_TERMS):
-        out[P_ON + k] = 1.0 if name in terms else 0.0
-    out[P_STAGE] = float(p["stage"])
+    out[P_ON:, :] = np.array(flags(tuple(p["terms"]), float(p["stage"])))[:, None]
     return out
 
 

@@ -172,10 +172,29 @@ def stage_params(
     return p
 
 
+_NUMBER = (float, int, np.floating, np.integer)
+
+
+def _scalar_columns(y, p: Mapping[str, Any]):
+    """:func:`_columns` for one point of one impact (``y`` of shape ``(N_STATE,)``, every parameter a
+    number): the reference path's case, without broadcasting (``None`` when it does not apply)."""
+    if y.ndim != 1:
+        return None
+    regime = p.get("regime", LUBRICATION)
+    vals = [p.get(k, kn.PARAM_DEFAULTS.get(k)) for k in kn.PARAM_NAMES]
+    if not isinstance(regime, _NUMBER) or not all(isinstance(v, _NUMBER) for v in vals):
+        return None
+    P = np.array([*vals, *kn.flags(tuple(p["terms"]), float(p["stage"]))], dtype=float).reshape(-1, 1)
+    return np.ascontiguousarray(y.reshape(-1, 1)), P, np.array([float(regime)]), ()
+
+
 def _columns(y, p: Mapping[str, Any]):
     """``y`` as ``(N_STATE, n)`` columns, the packed parameters ``(N_PAR, n)``, the regimes ``(n,)`` and
     the shape of one state component (``y[0]`` broadcast against the array parameters)."""
     y = np.asarray(y, dtype=float)
+    one = _scalar_columns(y, p)
+    if one is not None:
+        return one
     regime = np.asarray(p.get("regime", LUBRICATION), dtype=float)
     shapes = [np.shape(p[k]) for k in kn.PARAM_NAMES if k in p]
     shape = np.broadcast_shapes(y.shape[1:], regime.shape, *shapes)

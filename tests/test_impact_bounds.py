@@ -72,8 +72,13 @@ def _backend(name):
 def test_a_non_finite_right_hand_side_fails_the_impact_at_once(name, calls):
     """RK45, DOP853 and the batch integrator used to loop for ever on the NaN step size."""
     p, y0 = _stage1(Scene.make("M50", delta=2e-3))
+    fun = _nan_after(calls)
+    if name == "batch":
+        # the compiled integrator runs the model's own kernels only: a NaN comes from the parameters
+        # (a negative viscosity, issue 14), at once or, with the regime's drag off, all the same
+        fun, p["mu"] = rhs, -1.0
     with _deadline(60):
-        sol = _backend(name).solve(_nan_after(calls), 0.0, y0, p, STAGE_EVENTS[1][:2], t_bound=1.0,
+        sol = _backend(name).solve(fun, 0.0, y0, p, STAGE_EVENTS[1][:2], t_bound=1.0,
                                    rtol=1e-8, atol=1e-14, max_steps=10_000)  # fmt: skip
     assert sol.status[0] == FAILED
     assert "non-finite right-hand side" in sol.message[0]

@@ -1,0 +1,118 @@
+"""One copy of the physics: the compiled force laws and stage kernels behind both integration paths.
+
+The force laws of :mod:`impact.forces` are scalar numba functions whose array forms are ufuncs
+generated from the same source; the right-hand side, events and regime rule are the compiled point
+functions of :mod:`impact.kernels`, called by the reference path (:mod:`impact.model`'s wrappers, under
+scipy's solvers) and by the fast integrator (:mod:`impact.batch`). These tests prove the two paths call
+the very same compiled objects, that the wrappers return what the kernels compute, and check the
+kernels against an independent plain-float transcription (:mod:`impact.bench_baseline`).
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+
+import numpy as np
+import pytest
+
+from impact import batch, kernels, model
+from impact import bench_baseline as bb
+from impact import forces as fl
+from impact.chain import simulate_batch
+from impact.scene import Scene
+
+LAWS = ("cap_volume", "particle_mass", "added_mass", "gravity", "buoyancy", "surface_tension",
+        "drag_coefficient", "drag", "lubrication", "bridge", "film_reynolds", "film_reynolds_excess",
+        "capillary_number", "static_rupture_distance", "rupture_distance", "rupture_excess")  # fmt: skip
+
+
+@pytest.mark.parametrize("name", LAWS)
+def test_every_law_is_one_compiled_source_with_a_generated_ufunc(name):
+    law = getattr(fl, name)
+    assert law.scalar.py_func is law.py_func  # the dispatcher compiles the one Python source
+    assert law.ufunc._dispatcher.py_func is law.py_func  # its ufunc is generated from it (numba.vectorize)
+    assert law.ufunc.types == ["d" * law.ufunc.nin + "->d"]  # one float64 loop, compiled eagerly
+    assert law.scalar._cache.__class__.__name__ != "NullCache"  # cached on disk (cache=True)
+
+
+def test_the_kernels_call_the_force_laws_dispatchers_themselves():
+    for attr, name in [("_gravity", "gravity"), ("_buoyancy", "buoyancy"), ("_bridge", "bridge"),
+                       ("_surface_tension", "surface_tension"), ("_drag", "drag"),
+                       ("_lubrication", "lubrication"), ("_rupture_excess", "rupture_excess"),
+                       ("_film_reynolds_excess", "film_reynolds_excess")]:  # fmt: skip
+        assert getattr(kernels, attr) is getattr(fl, name).scalar
+
+
+def test_both_paths_call_the_same_compiled_kernels():
+    # the reference path: model's wrappers call the kernels' column loops, which call the point kernels
+    for wrapper, loop in [(model.rhs, "rhs_cols"), (model.choose_regime, "choose_regime_cols"),
+                          (model.next_regime, "next_regime_cols")]:  # fmt: skip
+        assert f"kn.{loop}(" in inspect.getsource(wrapper)
+    assert "kn.events_cols(" in inspect.getsource(model._event)
+    assert "rhs_point(" in inspect.getsource(kernels.rhs_cols.py_func)
+    assert "events_point(" in inspect.getsource(kernels.events_cols.py_func)
+    # the fast path: the compiled integrator resolves `kn` to the same module, hence the same dispatchers
+    assert batch._solve_one.py_func.__globals__["kn"] is kernels
+    src = inspect.getsource(batch._solve_one.py_func)
+    assert "kn.rhs_point(" in src and "kn.events_point(" in src
+    assert kernels.KERNELS["rhs"] is kernels.rhs_point
+
+
+def _random_points(n, seed):
+    rng = np.random.default_rng(seed)
+    scenes = [Scene.make(rng.choice(["M5", "M50"]), delta=10 ** rng.uniform(-5, -2.7), v0=rng.uniform(0.1, 3))
+              for _ in range(n)]  # fmt: skip
+    h = 10 ** rng.uniform(-8, -3, n)
+    v = rng.uniform(-3, 3, n)
+    return scenes, h, v, rng
+
+
+@pytest.mark.parametrize("stage", [1, 3])
+def test_wrapper_rhs_equals_an_independent_plain_float_transcription(stage):
+    scenes, h, v, rng = _random_points(40, stage)
+    for s, hj, vj in zip(scenes, h, v, strict=True):
+        imp = s.params()
+        p = model.stage_params(imp, stage)
+        c = bb._stage_consts(imp, stage)
+        for regime in (0, 1, 2):
+            p["regime"] = float(regime)
+            y = model.initial_state(hj, vj)
+            got = model.rhs(0.0, y, p)
+            ref = np.array(bb._rhs(c, regime)(0.0, y))
+            scale = np.abs(ref).max(axis=None) + 1e-300
+            np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * scale)
+        assert model.choose_regime(y, p) == bb._choose(hj, vj, c)
+
+
+def test_batch_of_columns_equals_one_column_at_a_time():
+    scenes, h, v, _ = _random_points(16, 7)
+    ps = [model.stage_params(s.params(), 3) for s in scenes]
+    p = {k: (np.array([q[k] for q in ps]) if isinstance(ps[0][k], float) else ps[0][k]) for k in ps[0]}
+    p["regime"] = np.zeros(16)
+    y = np.stack([h, v, *np.zeros((7, 16))])
+    many = model.rhs(0.0, y, p)
+    for j in range(16):
+        pj = dict(ps[j], regime=0.0)
+        np.testing.assert_array_equal(many[:, j], model.rhs(0.0, y[:, j], pj))
+        np.testing.assert_array_equal(model.ev_rupture(0.0, y, p)[j], model.ev_rupture(0.0, y[:, j], pj))
+
+
+def test_the_fast_path_and_the_reference_path_agree_on_random_scenes():
+    scenes, _, _, rng = _random_points(12, 11)
+    imp = {k: np.array([s.params()[k] for s in scenes]) for k in model.IMPACT_KEYS}
+    fast = simulate_batch(imp, rtol=1e-9)
+    ref = simulate_batch(imp, rtol=1e-9, method="RK45")
+    assert list(fast.outcome) == list(ref.outcome)
+    np.testing.assert_array_equal(fast.nsteps, ref.nsteps)  # the same scheme takes the same steps
+    np.testing.assert_allclose(fast.v3, ref.v3, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fast.de_wet, ref.de_wet, rtol=1e-7)
+
+
+def test_the_scalar_law_and_its_ufunc_give_the_same_numbers():
+    rng = np.random.default_rng(3)
+    h, v = 10 ** rng.uniform(-9, -2, 50), rng.uniform(-3, 3, 50)
+    args = (2.75e-3, 0.0192, math.radians(10), 5e-6, 1e-8, 1.0, 1.0)
+    arr = fl.bridge(h, v, *args)
+    one = [fl.bridge.scalar(a, b, *args) for a, b in zip(h, v, strict=True)]
+    np.testing.assert_array_equal(arr, one)
