@@ -263,6 +263,8 @@ def _add_sweep_options(p: argparse.ArgumentParser) -> None:
     sig = inspect.signature(sweep).parameters
     p.add_argument("--store", required=True, help="the study store (.nc)")
     p.add_argument("--name", required=True, help="group name under /impact")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a --store file that is not an afmpipe store (it is kept as a backup first)")
     p.add_argument("--v0", metavar="VALUES", help="impact speeds [m/s]")
     p.add_argument("--delta", metavar="VALUES", help="film thicknesses [m]")
     p.add_argument("--liquid", metavar="NAMES", help=f"liquids, e.g. M5,M50 (of {', '.join(LIQUIDS)})")
@@ -303,14 +305,18 @@ def _sweep_inputs(args: argparse.Namespace) -> tuple[dict[str, list[Any]], dict[
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     """``impact sweep``: parse the axes, run :func:`impact.sweep.sweep`, write the store, print a summary."""
+    from afmpipe.core.store import impact_group
+
     from .scene import Scene
-    from .sweep import scene_with, sweep, write_sweep
+    from .sweep import scene_with, sweep_to_store
 
     axes, base = _sweep_inputs(args)
     scene = scene_with(Scene(), base) if base else Scene()
-    ds = sweep(scene, method=args.method, rtol=args.rtol, chunk=args.chunk, scheduler=args.scheduler,
-               progress=_progress(args), max_steps=args.max_steps, **axes)  # fmt: skip
-    group = write_sweep(args.store, args.name, ds, parameters={"set": base, "chunk": args.chunk})
+    ds = sweep_to_store(args.store, args.name, scene, parameters={"set": base, "chunk": args.chunk},
+                        overwrite=args.overwrite, method=args.method, rtol=args.rtol, chunk=args.chunk,
+                        scheduler=args.scheduler, progress=_progress(args), max_steps=args.max_steps,
+                        **axes)  # fmt: skip
+    group = impact_group(args.name)
     counts = ds.attrs["outcome_counts"]
     summary = {
         "store": str(args.store), "group": group, "n_impacts": int(ds.attrs["n_impacts"]),

@@ -53,6 +53,7 @@ from .scene import LIQUID_OVERRIDES, UNITS, Scene
 __all__ = [
     "sweep",
     "write_sweep",
+    "sweep_to_store",
     "collapse_fit",
     "solve_block",
     "grid_parameters",
@@ -288,6 +289,7 @@ def sweep(
     progress: bool | None = None,
     max_steps: int = MAX_STEPS,
     terms: Iterable[str] | None = None,
+    staging: str | os.PathLike[str] | None = None,
     **axes: Sequence[Any],
 ) -> xr.Dataset:
     """Solve the full grid of ``axes`` around ``base`` and return it as a Dataset.
@@ -309,6 +311,11 @@ def sweep(
         Progress bar (default: when stderr is a terminal).
     max_steps, terms
         As :func:`impact.chain.simulate`.
+    staging
+        A folder: each block is written there (one netCDF file per block) as it finishes, and the
+        Dataset returned reads them lazily (dask-backed, chunked by block), so that memory stays flat
+        whatever the grid's size; the caller removes the folder once the Dataset is written and
+        closed (:func:`sweep_to_store` does all of it). ``None``: the outputs are held in memory.
     **axes
         Name -> values: ``v0`` [m/s] (magnitude), ``delta`` [m], ``liquid`` (names), any other field of
         :class:`Scene` (``e_dry``, ``h_r``, ``d``, ``beta1`` [rad]...) or liquid property (``rho_f``,
@@ -324,10 +331,13 @@ def sweep(
         "terms": None if terms is None else tuple(terms),
     }
     t0 = time.perf_counter()
-    out, failures = _solve_grid(grid, chunk, kw, scheduler, progress)
+    sink = None if staging is None else _Staging(staging)
+    if sink is not None:
+        _OPEN_STAGING[str(staging)] = sink
+    out, failures, tally = _solve_grid(grid, chunk, kw, scheduler, progress, sink, base.ca_max)
     seconds = time.perf_counter() - t0
-    ds = _to_dataset(grid, out)
-    ds.attrs.update(_report(grid, ds, failures, base))
+    ds = _to_dataset(grid, out if sink is None else sink.arrays(chunk))
+    ds.attrs.update(_report(grid, ds, failures, base, tally))
     ds.attrs.update(
         {
             "title": "impact sweep",
@@ -345,13 +355,51 @@ def sweep(
     return ds
 
 
-def _solve_grid(grid: _Grid, chunk: int, kw: Mapping[str, Any], scheduler, progress):
-    """Every block of the grid, serially or on Dask, gathered in place into flat output arrays; and the
-    first :data:`MAX_REPORTED` impacts that are not physical, ``(flat index, message)``."""
+#: Staging folder -> its blocks, open until :func:`sweep_to_store` has written and closes them.
+_OPEN_STAGING: dict[str, Any] = {}
+
+
+class _Staging:
+    """The blocks of a streaming sweep, one netCDF file each in a staging folder (dim ``impact``)."""
+
+    def __init__(self, directory: str | os.PathLike[str]) -> None:
+        from pathlib import Path
+
+        self.dir = Path(directory)
+        self.dir.mkdir(parents=True, exist_ok=False)
+        self.files: list[Any] = []
+
+    def put(self, a: int, res: Mapping[str, np.ndarray]) -> None:
+        """Write one finished block (its flat outputs from impact ``a`` on)."""
+        path = self.dir / f"block_{a:012d}.nc"
+        xr.Dataset({k: ("impact", np.asarray(v)) for k, v in res.items()}).to_netcdf(path, engine="netcdf4")
+        self.files.append(path)
+
+    def arrays(self, chunk: int) -> dict[str, Any]:
+        """The flat outputs, read lazily: dask arrays over the block files in grid order."""
+        import dask.array as da
+
+        files = sorted(self.files)
+        self.opened = [xr.open_dataset(f, engine="netcdf4", chunks={}) for f in files]
+        return {k: da.concatenate([d[k].data for d in self.opened]) for k in OUTPUT_UNITS}
+
+    def close(self) -> None:
+        for d in getattr(self, "opened", []):
+            d.close()
+
+
+def _solve_grid(grid: _Grid, chunk: int, kw: Mapping[str, Any], scheduler, progress, sink=None,
+                ca_max: float = math.inf):  # fmt: skip
+    """Every block of the grid, serially or on Dask, gathered in place into flat output arrays (or, with
+    ``sink``, written there block by block); the first :data:`MAX_REPORTED` impacts that are not physical,
+    ``(flat index, message)``; and the tally of the outcomes and of ``ca3 > ca_max``."""
     bounds = [(i, min(i + chunk, grid.size)) for i in range(0, grid.size, chunk)]
-    out = {k: np.empty(grid.size, dtype=np.int8 if k == "outcome" else np.int64 if k == "nfev" else float)
-           for k in OUTPUT_UNITS}  # fmt: skip
+    out = None
+    if sink is None:
+        out = {k: np.empty(grid.size, dtype=np.int8 if k == "outcome" else np.int64 if k == "nfev" else float)
+               for k in OUTPUT_UNITS}  # fmt: skip
     failures: list[tuple[int, str]] = []
+    tally = {"outcome": np.zeros(len(OUTCOMES), dtype=np.int64), "ca_beyond": 0}
     bar = progress_counter(progress, grid.size, unit="impact")
     if scheduler is None:
         blocks = (((a, b), solve_block(grid.block(a, b), **kw)) for a, b in bounds)
@@ -361,30 +409,35 @@ def _solve_grid(grid: _Grid, chunk: int, kw: Mapping[str, Any], scheduler, progr
         message = res.pop("message")
         for i in np.nonzero(message != "")[0][: max(MAX_REPORTED - len(failures), 0)]:
             failures.append((a + int(i), str(message[i])))
-        for k, v in res.items():
-            out[k][a:b] = v
+        tally["outcome"] += np.bincount(res["outcome"].astype(np.int64), minlength=len(OUTCOMES))
+        tally["ca_beyond"] += int(np.sum(res["ca3"] > ca_max))
+        if sink is None:
+            for k, v in res.items():
+                out[k][a:b] = v
+        else:
+            sink.put(a, res)
         bar(b - a)
     bar(None)
     failures.sort()
-    return out, failures[:MAX_REPORTED]
+    return out, failures[:MAX_REPORTED], tally
 
 
-def _report(grid: _Grid, ds: xr.Dataset, failures: list[tuple[int, str]], base: Scene) -> dict[str, Any]:
+def _report(grid: _Grid, ds: xr.Dataset, failures: list[tuple[int, str]], base: Scene,
+            tally: Mapping[str, Any]) -> dict[str, Any]:  # fmt: skip
     """The sweep's account of its impacts: the count of each outcome, the first impacts that are not
     physical (coordinates, outcome, reason; a JSON list, which a netCDF attribute can hold), the count
     beyond the rupture correlation's range, and the base scene's model options."""
-    codes, counts = np.unique(ds["outcome"].values, return_counts=True)
-    flat_outcome = ds["outcome"].values.reshape(-1)
     listed = []
+    flat = ds["outcome"].data.reshape(-1)
     for i, msg in failures:
         at = np.unravel_index(i, grid.shape)
         coords = {k: _py(grid.axes[k][j]) for k, j in zip(grid.names, at, strict=True)}
-        listed.append({"at": coords, "outcome": OUTCOMES[int(flat_outcome[i])], "message": msg})
-    ca3 = ds["ca3"].values
+        listed.append({"at": coords, "outcome": OUTCOMES[int(flat[i])], "message": msg})
+    counts = tally["outcome"]
     return {
-        "outcome_counts": {OUTCOMES[int(c)]: int(n) for c, n in zip(codes, counts, strict=True)},
+        "outcome_counts": {OUTCOMES[c]: int(n) for c, n in enumerate(counts) if n},
         "failures": json.dumps(listed),
-        "ca_beyond_range": int(np.sum(ca3 > base.ca_max)),
+        "ca_beyond_range": int(tally["ca_beyond"]),
         "model_options": base.options,
     }
 
@@ -432,7 +485,7 @@ def _to_dataset(grid: _Grid, out: Mapping[str, np.ndarray]) -> xr.Dataset:
         if k == "outcome":
             attrs = {"long_name": _LONG_NAMES[k], "flag_values": np.arange(len(OUTCOMES), dtype=np.int8),
                      "flag_meanings": " ".join(OUTCOMES)}  # fmt: skip
-        data[k] = xr.Variable(grid.names, arr.reshape(grid.shape), attrs)
+        data[k] = xr.Variable(grid.names, arr.reshape(grid.shape), attrs)  # numpy, or dask (staging)
     return xr.Dataset(data, coords=grid.coords())
 
 
@@ -451,9 +504,12 @@ def _scene_record(scene: Scene) -> dict[str, Any]:
 
 
 def write_sweep(
-    path: str | os.PathLike[str], name: str, ds: xr.Dataset, *, parameters: Mapping[str, Any] | None = None
+    path: str | os.PathLike[str], name: str, ds: xr.Dataset, *, parameters: Mapping[str, Any] | None = None,
+    overwrite: bool = False,
 ) -> str:
-    """Write a sweep to the store as ``/impact/<name>`` (atomic, locked, with provenance).
+    """Write a sweep to the store as ``/impact/<name>`` (atomic, locked, with provenance). A dask-backed
+    Dataset (a streaming sweep's) is written chunk by chunk. ``overwrite``: replace a file that is not
+    an afmpipe store (kept as a backup first, :func:`afmpipe.core.store.write_groups`).
 
     Returns the group path.
     """
@@ -468,8 +524,50 @@ def write_sweep(
         "model_options": ds.attrs.get("model_options"),
     }
     params.update(parameters or {})
-    write_group(path, group, ds, parameters=params)
+    write_group(path, group, ds, parameters=params, overwrite=overwrite)
     return group
+
+
+def sweep_to_store(
+    path: str | os.PathLike[str],
+    name: str,
+    base: Scene | Mapping[str, Any] | None = None,
+    *,
+    parameters: Mapping[str, Any] | None = None,
+    overwrite: bool = False,
+    **kwargs: Any,
+) -> xr.Dataset:
+    """:func:`sweep` streamed into the store: flat memory for any grid size.
+
+    The store is checked first (a file that is not an afmpipe store is refused before any work,
+    unless ``overwrite``). Each block is written to a staging folder beside the store as it finishes
+    (``.<store>.<name>.staging-<pid>``); then one atomic store write reads them lazily, chunk by chunk
+    (:func:`write_sweep`), and the staging folder is removed. A sweep killed before that write leaves
+    the previous store as it was (and its staging folder, which holds nothing the store needs).
+    ``kwargs`` are :func:`sweep`'s. Returns the sweep's Dataset as written (its arrays no longer
+    readable once the staging is gone: read the store).
+    """
+    import shutil
+    from pathlib import Path
+
+    from afmpipe.core.store import check_writable
+
+    path = Path(path)
+    check_writable(path, overwrite=overwrite)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    staging = path.parent / f".{path.name}.{name}.staging-{os.getpid()}"
+    try:
+        ds = sweep(base, staging=staging, **kwargs)
+        try:
+            write_sweep(path, name, ds, parameters=parameters, overwrite=overwrite)
+        finally:
+            ds.close()
+    finally:
+        sink = _OPEN_STAGING.pop(str(staging), None)
+        if sink is not None:
+            sink.close()
+        shutil.rmtree(staging, ignore_errors=True)
+    return ds
 
 
 def collapse_fit(ds: xr.Dataset, *, rebound_only: bool = True) -> dict[str, Any]:
