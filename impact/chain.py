@@ -5,16 +5,12 @@ Stage I runs from first touch of the film (``h = delta``) to the wall, through i
 (``v2 <= 0`` is a capture). Stage III runs out through the film on a liquid bridge until it ruptures
 (a rebound) or holds the sphere (a capture). ``delta = 0`` is a dry wall: no stage I or III.
 
-Two drivers run that chain:
-
-:func:`simulate`
-    One impact with any backend of :mod:`impact.solvers` (the reference path), returning an
-    :class:`ImpactResult`.
-:func:`simulate_batch`
-    Many impacts at once with the batch integrator (:class:`impact.batch.BatchBackend`): stage I for
-    every wet impact, regime switches restarted only for the impacts that hit one, the dry bounce,
-    stage III; or, with another method, :func:`simulate` per impact. Returns a :class:`BatchResult`
-    of arrays whose outcomes are codes into :data:`OUTCOMES`.
+One driver runs that chain, :func:`simulate_batch`: stage I for every wet impact, regime switches
+restarted only for the impacts that hit one, the dry bounce, stage III, with any backend (the compiled
+integrator ``"batch"``, or scipy's methods per impact: the reference path). It returns a
+:class:`BatchResult` of arrays whose outcomes are codes into :data:`OUTCOMES`. :func:`simulate` is a
+batch of one, returned as its row (:meth:`BatchResult.row`, an :class:`ImpactResult`); the energies
+are functions of either (:func:`de_wet`, :func:`de_wet_paper`, :func:`de_dissipated`, :func:`e_wet`).
 
 Both speak one outcome vocabulary, :data:`OUTCOMES`: ``"rebound"``, ``"captured"``, ``"stalled"``
 (the physical outcomes), ``"step_limit"`` (a bound of the solve: accepted steps, right-hand-side
@@ -48,11 +44,9 @@ from .model import (
     MAX_NFEV,
     MAX_STEPS,
     MAX_SWITCHES,
-    N_STATE,
     STAGE_EVENTS,
     STAGE_TIME_LIMIT,
     TIME_LIMIT,
-    WORK_INDEX,
     choose_regime,
     initial_state,
     next_regime,
@@ -81,6 +75,28 @@ _OPTION_DEFAULTS = {"buoyancy": BUOYANCY["paper"], "ca_max": math.inf}
 def with_defaults(impact: Mapping[str, Any]) -> dict[str, Any]:
     """The impact parameters with the model options the caller left out set to the paper's."""
     return {**_OPTION_DEFAULTS, **impact}
+
+
+def de_wet(res) -> Any:
+    """Wet loss = total loss minus dry loss = ``m/2 (v0^2 - v3^2 - v1^2 + v2^2)`` (the corrected formula,
+    ``docs/impact_model.md``) of a result (one impact or a batch: any object with ``mass, v0..v3``)."""
+    return 0.5 * res.mass * ((res.v0**2 - res.v1**2) + (res.v2**2 - res.v3**2))
+
+
+def de_wet_paper(res) -> Any:
+    """The paper's printed formula ``m/2 (v0^2 - v3^2 - v2^2 + v1^2)`` (a misprint, kept by name)."""
+    return 0.5 * res.mass * ((res.v0**2 - res.v3**2) - (res.v2**2 - res.v1**2))
+
+
+def de_dissipated(res) -> Any:
+    """Energy taken by the non-conservative terms (all but gravity and buoyancy), ``-sum W``."""
+    w = res.works
+    return -sum(w[k] for k in WORK_TERMS if not (k in FORCES and FORCES[k].conservative))
+
+
+def e_wet(res) -> Any:
+    """Wet coefficient of restitution ``|v3| / |v0|``."""
+    return np.abs(res.v3) / np.maximum(np.abs(res.v0), TINY)
 
 
 @dataclass
@@ -132,45 +148,10 @@ class ImpactResult:
         """Work of each term over the whole impact."""
         return {k: self.works_stage1.get(k, 0.0) + self.works_stage3.get(k, 0.0) for k in WORK_TERMS}
 
-    @property
-    def de_wet(self) -> float:
-        """Wet loss = total loss minus dry loss = ``m/2 (v0^2 - v3^2 - v1^2 + v2^2)`` (the corrected
-        formula, ``docs/impact_model.md``)."""
-        return 0.5 * self.mass * ((self.v0**2 - self.v1**2) + (self.v2**2 - self.v3**2))
-
-    @property
-    def de_wet_paper(self) -> float:
-        """The paper's printed formula ``m/2 (v0^2 - v3^2 - v2^2 + v1^2)`` (a misprint, kept by name)."""
-        return 0.5 * self.mass * ((self.v0**2 - self.v3**2) - (self.v2**2 - self.v1**2))
-
-    @property
-    def de_dissipated(self) -> float:
-        """Energy taken by the non-conservative terms (all but gravity and buoyancy), ``-sum W``."""
-        w = self.works
-        return -sum(w[k] for k in WORK_TERMS if not (k in FORCES and FORCES[k].conservative))
-
-    @property
-    def e_wet(self) -> float:
-        """Wet coefficient of restitution ``|v3| / |v0|``."""
-        return abs(self.v3) / max(abs(self.v0), TINY)
-
-
-@dataclass
-class _Run:
-    """One impact's solve: its parameters and settings, and what it counts as it goes."""
-
-    imp: dict[str, float]
-    backend: Any
-    terms: Iterable[str] | None
-    rtol: float
-    atol: np.ndarray
-    limits: dict[str, Any]
-    history: bool
-    nfev: int = 0
-    nsteps: int = 0
-    switches: int = 0
-    regimes: list[tuple[int, float, float, float]] = field(default_factory=list)
-    hist: dict[int, tuple[np.ndarray, np.ndarray]] | None = None
+    de_wet = property(lambda self: float(de_wet(self)), doc=de_wet.__doc__)
+    de_wet_paper = property(lambda self: float(de_wet_paper(self)), doc=de_wet_paper.__doc__)
+    de_dissipated = property(lambda self: float(de_dissipated(self)), doc=de_dissipated.__doc__)
+    e_wet = property(lambda self: float(e_wet(self)), doc=e_wet.__doc__)
 
 
 def _limits(max_steps, max_nfev, max_switches, t_bound, time_limit) -> dict[str, Any]:
@@ -179,56 +160,11 @@ def _limits(max_steps, max_nfev, max_switches, t_bound, time_limit) -> dict[str,
             "t_bound": float(t_bound), "deadline": time.monotonic() + float(time_limit)}  # fmt: skip
 
 
-def _run_stage(run: _Run, stage: int, y0: np.ndarray) -> tuple[np.ndarray, str, float, str]:
-    """Integrate one stage through its regime switches; returns ``(y_end, event name or outcome, t,
-    message)``."""
-    lim = run.limits
-    p = stage_params(run.imp, stage, run.terms)
-    y = y0.reshape(N_STATE, 1)
-    p["regime"] = choose_regime(y, p)
-    run.regimes.append((stage, 0.0, float(y[0, 0]), float(p["regime"][0])))
-    events = STAGE_EVENTS[stage]
-    t = 0.0
-    ts, ys = [], []
-    for _ in range(lim["max_switches"] + 1):
-        budget = lim["max_steps"] - run.nsteps
-        if budget <= 0:
-            return y[:, 0], "step_limit", t, "step limit"
-        sol = run.backend.solve(
-            rhs, t, y, p, events, t_bound=lim["t_bound"], rtol=run.rtol, atol=run.atol, max_steps=budget,
-            history=run.history, max_nfev=max(lim["max_nfev"] - run.nfev, 1), deadline=lim["deadline"],
-        )  # fmt: skip
-        run.nfev += int(sol.nfev[0])
-        run.nsteps += int(sol.nsteps[0])
-        if run.history:
-            ts.append(sol.history[0][0])
-            ys.append(sol.history[0][1])
-            run.hist[stage] = (np.concatenate(ts), np.concatenate(ys, axis=1))
-        status = int(sol.status[0])
-        t, y = float(sol.t[0]), sol.y[:, :1].copy()
-        if status < 0:
-            message = sol.message[0] or _default_message(status, stage, t)
-            return y[:, 0], _STATUS_OUTCOME[status], t, message
-        name = events[status].__name__
-        if name != "ev_regime_exit":
-            return y[:, 0], name, t, ""
-        run.switches += 1
-        old = p["regime"]
-        new = next_regime(y, p)
-        p["regime"] = np.asarray(new, dtype=float).reshape(np.shape(old))
-        run.regimes.append((stage, t, float(y[0, 0]), float(p["regime"][0])))
-    return y[:, 0], "step_limit", t, f"more than {lim['max_switches']} regime switches"
-
-
 def _default_message(status: int, stage: int, t: float) -> str:
     """The reason of a stop that is not an event, where the backend gave none."""
     if status == T_BOUND:
         return f"stage {stage} still running at t = {t:g} s"
     return "step limit" if status == STEP_LIMIT else "solver failed"
-
-
-def _works_of(y: np.ndarray) -> dict[str, float]:
-    return {k: float(y[WORK_INDEX[k]]) for k in WORK_TERMS}
 
 
 def simulate(
@@ -280,50 +216,15 @@ def simulate(
     ----------
     See ``docs/references.md``: [paper] sections 3-4.
     """
-    backend = get_backend(method)
-    imp = {k: float(np.asarray(v)) for k, v in with_defaults(impact).items() if k in IMPACT_KEYS}
-    problem = str(check_impacts(imp))
-    atol_vec = None if problem else (1e-3 * rtol if atol is None else atol) * state_scales(imp)
-    limits = _limits(max_steps, max_nfev, max_switches, t_bound, time_limit)
-    run = _Run(imp, backend, terms, rtol, atol_vec, limits, history, hist={} if history else None)
-    v0 = -abs(imp.get("v0", math.nan))
-    m = float(fl.particle_mass(imp.get("r", math.nan), imp.get("rho_s", math.nan)))
-    zero_w = dict.fromkeys(WORK_TERMS, 0.0)
-
-    def finish(v1, v2, v3, outcome, w1, w3, closure, d1, d3, msg="", h3=math.nan):
-        ca3 = math.nan if math.isnan(h3) else float(fl.capillary_number(v2, imp["mu"], imp["gamma"]))
-        return ImpactResult(v0, v1, v2, v3, outcome, m, w1, w3, closure, run.nfev, run.nsteps, run.switches,
-                            d1, d3, msg, run.regimes, run.hist, h3, ca3, imp)  # fmt: skip
-
-    if problem:
-        nan = math.nan
-        return finish(nan, nan, nan, "failed", zero_w, zero_w, nan, 0.0, 0.0, f"invalid scene: {problem}")
-    if imp["delta"] <= 0.0:
-        v2 = -imp["e_dry"] * v0
-        return finish(v0, v2, v2, "rebound" if v2 > 0 else "captured", zero_w, zero_w, 0.0, 0.0, 0.0)
-    # stage I: from the film surface (h = delta) to the wall
-    y1, ev1, t1, msg = _run_stage(run, 1, initial_state(imp["delta"], v0))
-    w1 = _works_of(y1)
-    v1 = float(y1[1])
-    c1 = abs(0.5 * m * (v1**2 - v0**2) - sum(w1.values()))
-    if ev1 == "ev_stall":
-        return finish(0.0, 0.0, 0.0, "stalled", w1, zero_w, c1, t1, 0.0)
-    if ev1 != "ev_wall":
-        return finish(v1, np.nan, np.nan, ev1, w1, zero_w, c1, t1, 0.0, msg)
-    # stage II: the dry bounce
-    v2 = -imp["e_dry"] * v1
-    if v2 <= 0.0:
-        return finish(v1, v2, 0.0, "captured", w1, zero_w, c1, t1, 0.0)
-    # stage III: out through the film on a liquid bridge, until rupture or capture
-    y3, ev3, t3, msg = _run_stage(run, 3, initial_state(0.0, v2))
-    w3 = _works_of(y3)
-    v3, h3 = float(y3[1]), float(y3[0])
-    closure = c1 + abs(0.5 * m * (v3**2 - v2**2) - sum(w3.values()))
-    if ev3 == "ev_rupture":
-        return finish(v1, v2, v3, "rebound", w1, w3, closure, t1, t3, h3=h3)
-    if ev3 == "ev_captured":
-        return finish(v1, v2, 0.0, "captured", w1, w3, closure, t1, t3, h3=h3)
-    return finish(v1, v2, v3, ev3, w1, w3, closure, t1, t3, msg, h3=h3)
+    one = {k: np.asarray(v, dtype=float).reshape(1) for k, v in with_defaults(impact).items()
+           if k in IMPACT_KEYS}  # fmt: skip
+    missing = [k for k in IMPACT_KEYS if k not in one]
+    if missing:
+        raise KeyError(f"impact parameters missing: {', '.join(missing)}")
+    res = simulate_batch(one, method=method, rtol=rtol, atol=atol, max_steps=max_steps, max_nfev=max_nfev,
+                         max_switches=max_switches, terms=terms, t_bound=t_bound, time_limit=time_limit,
+                         history=history, detail=True)  # fmt: skip
+    return res.row(0)
 
 
 @dataclass
@@ -368,14 +269,24 @@ class BatchResult:
 
     e0 = property(lambda self: 0.5 * self.mass * self.v0**2, doc="Initial kinetic energy [J].")
     works = ImpactResult.works
-    de_wet = ImpactResult.de_wet
-    de_wet_paper = ImpactResult.de_wet_paper
-    de_dissipated = ImpactResult.de_dissipated
+    de_wet = property(de_wet, doc=de_wet.__doc__)
+    de_wet_paper = property(de_wet_paper, doc=de_wet_paper.__doc__)
+    de_dissipated = property(de_dissipated, doc=de_dissipated.__doc__)
+    e_wet = property(e_wet, doc=e_wet.__doc__)
 
-    @property
-    def e_wet(self) -> np.ndarray:
-        """``|v3| / |v0|``."""
-        return np.abs(self.v3) / np.maximum(np.abs(self.v0), TINY)
+    def row(self, j: int = 0) -> ImpactResult:
+        """Impact ``j`` as an :class:`ImpactResult` (what :func:`simulate`, a batch of one, returns)."""
+        f = lambda name: float(getattr(self, name)[j])  # noqa: E731
+        ex = self.extra
+        return ImpactResult(
+            f("v0"), f("v1"), f("v2"), f("v3"), OUTCOMES[int(self.outcome_code[j])], f("mass"),
+            {k: float(v[j]) for k, v in self.works_stage1.items()},
+            {k: float(v[j]) for k, v in self.works_stage3.items()}, f("closure"), int(self.nfev[j]),
+            int(self.nsteps[j]), int(self.switches[j]), f("duration_stage1"), f("duration_stage3"),
+            str(self.message[j]), list(ex["regimes"][j]) if "regimes" in ex else [],
+            ex["history"][j] if "history" in ex else None, f("h3"), f("ca3"),
+            {k: float(np.broadcast_to(v, (len(self),))[j]) for k, v in self.params.items()},
+        )  # fmt: skip
 
     @classmethod
     def concatenate(cls, parts: list[BatchResult]) -> BatchResult:
@@ -392,10 +303,16 @@ class _BatchRun:
     """A batch's solve with the batch integrator: parameters, settings and the per-impact outputs,
     filled in stage by stage."""
 
-    def __init__(self, imp, n, shared, *, rtol, atol, limits, terms) -> None:
+    def __init__(self, imp, n, shared, *, rtol, atol, limits, terms, method="batch", history=False,
+                 detail=False) -> None:  # fmt: skip
         self.imp, self.shared, self.terms, self.lim = imp, shared, terms, limits
         self.rtol = rtol
-        self.backend = get_backend("batch")
+        self.backend = get_backend(method)
+        self.method = str(getattr(method, "name", method))
+        self.history = bool(history)
+        # per impact: the regimes entered (stage, t, h, code) and each stage's accepted steps
+        self.regimes = [[] for _ in range(n)] if detail or history else None
+        self.hist = [{} for _ in range(n)] if history else None
         self.v0 = -np.abs(imp["v0"])
         self.m = fl.particle_mass(imp["r"], imp["rho_s"])
         with np.errstate(invalid="ignore", over="ignore"):
@@ -434,6 +351,7 @@ class _BatchRun:
         p = stage_params(sub, stage, self.terms)
         k = cols.size
         p["regime"] = np.broadcast_to(choose_regime(y0, p), (k,)).astype(float).copy()
+        self._note_regimes(stage, cols, np.zeros(k), y0, p["regime"])
         events = STAGE_EVENTS[stage]
         exit_k = [e.__name__ for e in events].index("ev_regime_exit")
         lim = self.lim
@@ -452,7 +370,9 @@ class _BatchRun:
                 rhs, t[pend], y[:, pend], take_columns(p, pend, k), events, t_bound=lim["t_bound"],
                 rtol=self.rtol, atol=self.atol[:, cols[pend]], max_steps=budget[~out],
                 max_nfev=np.maximum(lim["max_nfev"] - self.nfev[cols[pend]], 1), deadline=lim["deadline"],
+                history=self.history,
             )  # fmt: skip
+            self._note_history(stage, cols[pend], sol.history)
             self.nfev[cols[pend]] += sol.nfev
             self.nsteps[cols[pend]] += sol.nsteps
             t[pend], y[:, pend], stat[pend] = sol.t, sol.y, sol.status
@@ -466,9 +386,26 @@ class _BatchRun:
             pend = pend[sw]
             self.switches[cols[pend]] += 1
             p["regime"][pend] = next_regime(y[:, pend], take_columns(p, pend, k))
+            self._note_regimes(stage, cols[pend], t[pend], y[:, pend], p["regime"][pend], sub=False)
         stat[pend] = STEP_LIMIT  # still switching after max_switches
         self.message[cols[pend]] = f"more than {lim['max_switches']} regime switches"
         return y, stat, t
+
+    def _note_regimes(self, stage, cols, t, y, codes, sub=True) -> None:
+        """Record the regimes entered by impacts ``cols`` (with ``detail``)."""
+        if self.regimes is None:
+            return
+        for i, c in enumerate(cols if not sub else cols):
+            self.regimes[c].append((stage, float(t[i]), float(y[0, i]), float(codes[i])))
+
+    def _note_history(self, stage, cols, hist) -> None:
+        """Append a solve's accepted steps to each impact's history of ``stage``."""
+        if self.hist is None or hist is None:
+            return
+        for c, (ts, ys) in zip(cols, hist, strict=True):
+            old = self.hist[c].get(stage)
+            self.hist[c][stage] = (ts, ys) if old is None else (np.concatenate([old[0], ts]),
+                                                               np.concatenate([old[1], ys], axis=1))
 
     def _works_into(self, dst, cols, y) -> None:
         for j, name in enumerate(WORK_TERMS):
@@ -521,7 +458,9 @@ class _BatchRun:
         return BatchResult(
             self.v0, self.v1, self.v2, self.v3, self.outcome, self.m, self.w1, self.w3, self.closure,
             self.nfev, self.nsteps, self.switches, self.d1, self.d3, self.h3, self.ca3, self.message,
-            method="batch", rtol=self.rtol, params=self.imp,
+            method=self.method, rtol=self.rtol, params=self.imp,
+            extra={**({"regimes": self.regimes} if self.regimes is not None else {}),
+                   **({"history": self.hist} if self.hist is not None else {})},
         )  # fmt: skip
 
 
@@ -545,20 +484,23 @@ def simulate_batch(
     terms: Iterable[str] | None = None,
     t_bound: float = STAGE_TIME_LIMIT,
     time_limit: float = TIME_LIMIT,
+    history: bool = False,
+    detail: bool = False,
 ) -> BatchResult:
     """Chain stages I, II, III for a batch of impacts (impact parameters of :data:`impact.model.IMPACT_KEYS`,
     each a float or an array; they broadcast to ``N`` impacts).
 
-    With ``method="batch"`` all impacts are integrated together by :class:`impact.batch.BatchBackend`;
-    with any other registered method (``"RK45"``, ...) each impact goes through :func:`simulate` (the
-    reference path). Arguments as :func:`simulate`; ``time_limit`` bounds the whole call. An impact
-    whose parameters are out of range fails with the reason; the others are solved.
+    The one stage chain: every method runs it (``"batch"``, the compiled integrator of
+    :class:`impact.batch.BatchBackend`, all impacts at once; a scipy method, :mod:`impact.solvers`,
+    impact by impact, the reference path), and :func:`simulate` is a batch of one. Arguments as
+    :func:`simulate`; ``time_limit`` bounds the whole call; ``history`` keeps every accepted step per
+    impact and stage, ``detail`` the regimes entered (both in ``extra``). An impact whose parameters
+    are out of range fails with the reason; the others are solved.
     """
     imp, n = _impact_arrays(impact)
-    settings = {"rtol": rtol, "atol": atol, "terms": terms}
+    settings = {"rtol": rtol, "atol": atol, "terms": terms, "method": method, "history": history,
+                "detail": detail}  # fmt: skip
     bounds = (max_steps, max_nfev, max_switches, t_bound, time_limit)
-    if method != "batch":
-        return _loop(imp, n, method, settings, bounds)
     # parameters shared by the whole batch stay scalars in the stage parameters (computed once)
     shared = {k for k in IMPACT_KEYS if np.ndim(impact.get(k, 0.0)) == 0 or np.all(imp[k] == imp[k][0])}
     run = _BatchRun(imp, n, shared, limits=_limits(*bounds), **settings)
@@ -574,27 +516,3 @@ def simulate_batch(
         if c3.size:
             run.stage3(c3)
     return run.result()
-
-
-def _loop(imp, n, method, settings, bounds) -> BatchResult:
-    """The reference path: :func:`simulate` per impact, gathered into a BatchResult (with one deadline
-    for the whole call)."""
-    max_steps, max_nfev, max_switches, t_bound, time_limit = bounds
-    deadline = time.monotonic() + time_limit
-    rows = []
-    for j in range(n):
-        left = max(deadline - time.monotonic(), 0.0)
-        rows.append(simulate({k: v[j] for k, v in imp.items()}, method=method, max_steps=max_steps,
-                             max_nfev=max_nfev, max_switches=max_switches, t_bound=t_bound, time_limit=left,
-                             **settings))  # fmt: skip
-    arr = lambda name: np.array([getattr(r, name) for r in rows], dtype=float)  # noqa: E731
-    w1 = {k: np.array([r.works_stage1[k] for r in rows]) for k in WORK_TERMS}
-    w3 = {k: np.array([r.works_stage3[k] for r in rows]) for k in WORK_TERMS}
-    code = np.array([_OUT[r.outcome] for r in rows], dtype=np.int8)
-    message = np.array([r.message for r in rows] or [], dtype=object)
-    return BatchResult(
-        arr("v0"), arr("v1"), arr("v2"), arr("v3"), code, arr("mass"), w1, w3, arr("closure"),
-        arr("nfev").astype(np.int64), arr("nsteps").astype(np.int64), arr("switches").astype(np.int64),
-        arr("duration_stage1"), arr("duration_stage3"), arr("h3"), arr("ca3"), message,
-        method=str(getattr(method, "name", method)), rtol=float(settings["rtol"]), params=imp,
-    )  # fmt: skip

@@ -103,27 +103,34 @@ def _law(n_args: int, defaults: tuple = ()):
       side, events and regime rule (:mod:`impact.kernels`) and by the fast integrator;
     * ``law``: the array form for NumPy callers, the ufunc generated from the same source
       (:func:`_vectorised`), with the law's trailing default arguments;
-    * ``law.ufunc``: that ufunc itself;
+    * ``law.vectorized()``: that ufunc itself, built on the first array call (a process that only
+      runs the compiled kernels, a sweep, never pays for it: about 3 MB of memory per law).
+
     A law that calls another calls its dispatcher by a module global (``_cap_volume =
     cap_volume.scalar``), so that its body compiles both as a scalar function and inside a ufunc.
-
-    One definition: no other copy of the formula exists (tested by identity, ``tests/test_impact_forces.py``).
+    One definition: no other copy of the formula exists (tested by identity,
+    ``tests/test_impact_kernels.py``).
     """
 
     def deco(py):
-        scalar = numba.njit(cache=True, fastmath=False)(py)
-        ufunc = _vectorised(scalar, n_args, py.__name__)
+        scalar = numba.njit(cache=True)(py)
         n_req = n_args - len(defaults)
+        built = []
+
+        def vectorized():
+            if not built:
+                built.append(_vectorised(scalar, n_args, py.__name__))
+            return built[0]
 
         def law(*args):
             if len(args) < n_req or len(args) > n_args:
                 raise TypeError(f"{py.__name__}() takes {n_req} to {n_args} arguments ({len(args)} given)")
-            return ufunc(*args, *defaults[len(args) - n_req :])
+            return (built[0] if built else vectorized())(*args, *defaults[len(args) - n_req :])
 
         law.__name__, law.__qualname__, law.__doc__ = py.__name__, py.__name__, py.__doc__
         law.__module__ = py.__module__
         law.__wrapped__ = py
-        law.scalar, law.ufunc, law.py_func = scalar, ufunc, py
+        law.scalar, law.vectorized, law.py_func = scalar, vectorized, py
         return law
 
     return deco

@@ -31,8 +31,10 @@ LAWS = ("cap_volume", "particle_mass", "added_mass", "gravity", "buoyancy", "sur
 def test_every_law_is_one_compiled_source_with_a_generated_ufunc(name):
     law = getattr(fl, name)
     assert law.scalar.py_func is law.py_func  # the dispatcher compiles the one Python source
-    assert law.ufunc._dispatcher.py_func is law.py_func  # its ufunc is generated from it (numba.vectorize)
-    assert law.ufunc.types == ["d" * law.ufunc.nin + "->d"]  # one float64 loop, compiled eagerly
+    ufunc = law.vectorized()
+    assert ufunc._dispatcher.py_func is law.py_func  # its ufunc is generated from it (numba.vectorize)
+    assert ufunc.types == ["d" * ufunc.nin + "->d"]  # one float64 loop
+    assert law.vectorized() is ufunc  # built once
     assert law.scalar._cache.__class__.__name__ != "NullCache"  # cached on disk (cache=True)
 
 
