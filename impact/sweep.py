@@ -331,7 +331,7 @@ def sweep(
         "terms": None if terms is None else tuple(terms),
     }
     t0 = time.perf_counter()
-    sink = None if staging is None else _Staging(staging)
+    sink = None if staging is None else _Staging(staging, grid.size)
     if sink is not None:
         _OPEN_STAGING[str(staging)] = sink
     out, failures, tally = _solve_grid(grid, chunk, kw, scheduler, progress, sink, base.ca_max)
@@ -360,32 +360,46 @@ _OPEN_STAGING: dict[str, Any] = {}
 
 
 class _Staging:
-    """The blocks of a streaming sweep, one netCDF file each in a staging folder (dim ``impact``)."""
+    """The blocks of a streaming sweep, written as they finish into one netCDF file in a staging folder
+    (flat dim ``impact`` of the grid's size; a block from Dask may arrive out of order: it is written at
+    its place), opened for each block: memory does not grow with the number of blocks."""
 
-    def __init__(self, directory: str | os.PathLike[str]) -> None:
+    def __init__(self, directory: str | os.PathLike[str], size: int = 0) -> None:
         from pathlib import Path
 
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=False)
-        self.files: list[Any] = []
+        self.path = self.dir / "blocks.nc"
+        self.created = False
+        self.opened = None
+        self.size = int(size)
 
     def put(self, a: int, res: Mapping[str, np.ndarray]) -> None:
-        """Write one finished block (its flat outputs from impact ``a`` on)."""
-        path = self.dir / f"block_{a:012d}.nc"
-        xr.Dataset({k: ("impact", np.asarray(v)) for k, v in res.items()}).to_netcdf(path, engine="netcdf4")
-        self.files.append(path)
+        """Write one finished block (its flat outputs from impact ``a`` on). The file is opened and
+        closed for each block: netCDF/HDF5 keep what an open file was given until it is closed."""
+        import netCDF4
+
+        mode = "a" if self.created else "w"
+        with netCDF4.Dataset(self.path, mode, format="NETCDF4") as nc:
+            if not self.created:
+                nc.set_fill_off()
+                nc.createDimension("impact", self.size)
+                n = max(len(next(iter(res.values()))), 1)
+                for k, v in res.items():
+                    nc.createVariable(k, np.asarray(v).dtype, ("impact",), chunksizes=(n,))
+                self.created = True
+            for k, v in res.items():
+                nc.variables[k][a : a + len(v)] = np.asarray(v)
 
     def arrays(self, chunk: int) -> dict[str, Any]:
-        """The flat outputs, read lazily: dask arrays over the block files in grid order."""
-        import dask.array as da
-
-        files = sorted(self.files)
-        self.opened = [xr.open_dataset(f, engine="netcdf4", chunks={}) for f in files]
-        return {k: da.concatenate([d[k].data for d in self.opened]) for k in OUTPUT_UNITS}
+        """The flat outputs, read lazily: dask arrays over the staging file, ``chunk`` impacts a chunk."""
+        self.opened = xr.open_dataset(self.path, engine="netcdf4", chunks={"impact": chunk},
+                                      mask_and_scale=False)  # fmt: skip
+        return {k: self.opened[k].data for k in OUTPUT_UNITS}
 
     def close(self) -> None:
-        for d in getattr(self, "opened", []):
-            d.close()
+        if self.opened is not None:
+            self.opened.close()
 
 
 def _solve_grid(grid: _Grid, chunk: int, kw: Mapping[str, Any], scheduler, progress, sink=None,
