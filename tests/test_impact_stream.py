@@ -70,16 +70,18 @@ def test_a_killed_sweep_leaves_the_previous_store_intact(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", code])
     try:
         deadline = time.monotonic() + 300
-        while time.monotonic() < deadline:  # kill it once it has streamed a few blocks
+        while time.monotonic() < deadline:  # kill it once it has streamed blocks to its staging file
             staged = [f for d in tmp_path.glob(".s.nc.big.staging-*") for f in d.iterdir()]
-            if len(staged) >= 3:
+            if staged:
+                time.sleep(1.0)  # a few more blocks
                 break
             assert proc.poll() is None, "the sweep ended before it could be killed"
             time.sleep(0.2)
+        assert proc.poll() is None, "the sweep ended before it could be killed"
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         proc.wait()
-    assert len(staged) >= 3
+    assert staged
     assert _sha(store) == before
     groups = xr.open_datatree(store).groups
     assert "/impact/old" in groups and "/impact/big" not in groups
