@@ -104,6 +104,8 @@ _LONG_NAMES = {
 AXIS_UNITS: dict[str, str] = dict(UNITS)
 _SCENE_FIELDS = {f.name for f in dataclasses.fields(Scene)}
 DEFAULT_CHUNK = 4096
+#: The netCDF chunk cache per variable [bytes] while a streaming sweep writes (netCDF-C's default: 64 MB).
+STREAM_CHUNK_CACHE = 1 << 20
 #: How many impacts that are not physical (invalid, failed, at a bound) a sweep lists by name.
 MAX_REPORTED = 20
 
@@ -336,7 +338,7 @@ def sweep(
         _OPEN_STAGING[str(staging)] = sink
     out, failures, tally = _solve_grid(grid, chunk, kw, scheduler, progress, sink, base.ca_max)
     seconds = time.perf_counter() - t0
-    ds = _to_dataset(grid, out if sink is None else sink.arrays(chunk))
+    ds = _to_dataset(grid, out if sink is None else sink.arrays(chunk), chunk if sink is not None else None)
     ds.attrs.update(_report(grid, ds, failures, base, tally))
     ds.attrs.update(
         {
@@ -491,15 +493,26 @@ def _dask_blocks(
                 pending.add(new)
 
 
-def _to_dataset(grid: _Grid, out: Mapping[str, np.ndarray]) -> xr.Dataset:
-    """The flat outputs on the grid's dimensions, with units, long names and the outcome flags."""
+def _to_dataset(grid: _Grid, out: Mapping[str, np.ndarray], chunk: int | None = None) -> xr.Dataset:
+    """The flat outputs on the grid's dimensions, with units, long names and the outcome flags.
+
+    With ``chunk`` (a streaming sweep's dask arrays), each variable is chunked in whole slabs of the
+    first axis of about ``chunk`` impacts, and its netCDF chunks are those slabs: each is written once,
+    whole (a netCDF chunk written in pieces is read, decompressed and rewritten for every piece)."""
     data = {}
+    rows = None
+    if chunk is not None:
+        rows = max(1, min(grid.shape[0], chunk // max(1, int(np.prod(grid.shape[1:])))))
     for k, arr in out.items():
+        if rows is not None:
+            arr = arr.reshape(grid.shape).rechunk((rows, *grid.shape[1:]))
         attrs = {"units": OUTPUT_UNITS[k], "long_name": _LONG_NAMES[k]}
         if k == "outcome":
             attrs = {"long_name": _LONG_NAMES[k], "flag_values": np.arange(len(OUTCOMES), dtype=np.int8),
                      "flag_meanings": " ".join(OUTCOMES)}  # fmt: skip
         data[k] = xr.Variable(grid.names, arr.reshape(grid.shape), attrs)  # numpy, or dask (staging)
+        if rows is not None:
+            data[k].encoding["chunksizes"] = (rows, *grid.shape[1:])
     return xr.Dataset(data, coords=grid.coords())
 
 
@@ -564,19 +577,30 @@ def sweep_to_store(
     import shutil
     from pathlib import Path
 
+    import netCDF4
+
     from afmpipe.core.store import check_writable
 
     path = Path(path)
     check_writable(path, overwrite=overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
     staging = path.parent / f".{path.name}.{name}.staging-{os.getpid()}"
+    cache = netCDF4.get_chunk_cache()
+    # netCDF-C gives every variable of an open file a 64 MB chunk cache by default, which keeps what is
+    # written (10^6 impacts: +280 MB while the store was written); chunks here are written once
+    netCDF4.set_chunk_cache(size=STREAM_CHUNK_CACHE)
     try:
         ds = sweep(base, staging=staging, **kwargs)
+        import dask
+
         try:
-            write_sweep(path, name, ds, parameters=parameters, overwrite=overwrite)
+            # one chunk at a time, in order: with threads, chunks read ahead pile up behind the file's lock
+            with dask.config.set(scheduler="synchronous"):
+                write_sweep(path, name, ds, parameters=parameters, overwrite=overwrite)
         finally:
             ds.close()
     finally:
+        netCDF4.set_chunk_cache(*cache)
         sink = _OPEN_STAGING.pop(str(staging), None)
         if sink is not None:
             sink.close()
