@@ -15,17 +15,18 @@ The API for notebooks::
 Modules, from the physics up:
 
 =====================  =========================================================================
-:mod:`impact.forces`   the force laws (pure, vectorised) and their registry
+:mod:`impact.forces`   the force laws, written once as compiled scalar functions (ufuncs generated)
 :mod:`impact.budget`   the closed-form energy budget, Eqs. 6-8
-:mod:`impact.model`    one stage as an ODE: state layout, right-hand side, regimes, events, options
+:mod:`impact.kernels`  the stage's compiled right-hand side, events and regime rule (both paths)
+:mod:`impact.model`    one stage as an ODE: state layout, the kernels' NumPy wrappers, options
 :mod:`impact.events`   where in a step an event fires: the one copy every backend calls
 :mod:`impact.ranges`   every impact parameter's physical range, checked vectorised
 :mod:`impact.solvers`  integration backends behind one contract (scipy's methods), the registry
-:mod:`impact.batch`    the vectorised batch Dormand-Prince 5(4) backend (``"batch"``)
-:mod:`impact.chain`    the stage chain I -> II -> III: :func:`simulate`, ``simulate_batch``, outcomes
+:mod:`impact.batch`    the compiled Dormand-Prince 5(4), parallel across impacts (``"batch"``)
+:mod:`impact.chain`    the one stage chain I -> II -> III: ``simulate_batch``, :func:`simulate`, outcomes
 :mod:`impact.scene`    a scene (materials, geometry, v0) and modelling only what it needs: ``solve``
 :mod:`impact.sweep`    grids of scenes -> ``xarray.Dataset`` -> the store, optionally on Dask
-:mod:`impact.bench`    the work-precision benchmark
+:mod:`impact.bench`    the work-precision benchmark (its honest baseline: :mod:`impact.bench_baseline`)
 :mod:`impact.cli`      the ``impact`` command (all of its argument parsing)
 =====================  =========================================================================
 

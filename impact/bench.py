@@ -2,17 +2,22 @@
 
 A program that prints tables (and writes them to ``processed/``), never a timed assertion.
 
-1. **Work-precision table.** For scipy's ``RK45``, ``DOP853``, ``Radau``, ``LSODA`` (each called as a
-   user would: ``scipy.integrate.solve_ivp(method=...)`` per impact and per stage segment, through
-   :class:`SolveIvpBackend` and the model's stage chaining) and the fast batch integrator, at several
+1. **Work-precision table.** For the honest baseline (``user``: :mod:`impact.bench_baseline`, a
+   ``solve_ivp(RK45)`` loop over a plain-float right-hand side, apart from the package's physics),
+   scipy's ``RK45``, ``DOP853``, ``Radau``, ``LSODA`` (``solve_ivp(method=...)`` per impact and stage
+   segment over the package's compiled right-hand side, through :class:`SolveIvpBackend` and the
+   model's stage chaining: the reference path) and the compiled batch integrator, at several
    tolerances, over a seeded random sample of scenes of the sweep's domain: the median and maximum
    relative error of dE_wet and of v3 against a reference solved with *another* method at rtol 1e-12
    (DOP853 through :func:`impact.chain.simulate`; Radau at 1e-12 for the DOP853 rows), and the time
    per impact (median over repeats).
-2. **Headline.** A 10,000-impact sweep (v0 x delta x both liquids) timed as a per-impact
-   ``solve_ivp(method="RK45")`` loop at the loosest tolerance whose maximum error in the table is
-   <= 1e-6, against the fast integrator at the loosest tolerance with equal or better error, both in
-   the same run, and their ratio. Both errors are also measured on a seeded random subset of the
+2. **Headline.** A 10,000-impact sweep (v0 x delta x both liquids) timed as the honest baseline loop
+   at the loosest tolerance whose maximum error in the table is <= 1e-6 (the ``user`` rows are the
+   tolerance scan), against the fast integrator at the loosest tolerance with equal or better error
+   (within 1 %), on all of numba's threads and on one, interleaved in the same run, and their ratios;
+   the package's reference path (``solve_ivp`` over :func:`impact.model.rhs`) as a second baseline,
+   timed on :data:`PACKAGE_SAMPLE` impacts and extrapolated (said so); the JIT's cost in two fresh
+   processes (:func:`jit_cost`). Both errors are also measured on a seeded random subset of the
    sweep itself against DOP853 at rtol 1e-12. If ``baseline_sample`` is set, the baseline loop is
    timed on that many random impacts and extrapolated, and the output says so.
 
