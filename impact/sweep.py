@@ -458,6 +458,11 @@ def _report(grid: _Grid, ds: xr.Dataset, failures: list[tuple[int, str]], base: 
     }
 
 
+def _solve_range(grid: _Grid, start: int, stop: int, **kw: Any) -> dict[str, np.ndarray]:
+    """:func:`solve_block` of the grid's flat range ``[start, stop)`` (a Dask worker's task)."""
+    return solve_block(grid.block(start, stop), **kw)
+
+
 def _dask_blocks(
     grid: _Grid, bounds, kw: Mapping[str, Any], scheduler
 ) -> Iterator[tuple[tuple[int, int], Any]]:
@@ -474,10 +479,14 @@ def _dask_blocks(
         todo = iter(bounds)
         futures = {}
 
+        # the grid goes to every worker once; a task is its flat range (a block's parameters are made
+        # on the worker: the client neither sends nor keeps 18 parameter arrays per block)
+        grid_f = client.scatter(grid, broadcast=True)
+
         def submit_next() -> None:
             nxt = next(todo, None)
             if nxt is not None:
-                fut = client.submit(solve_block, grid.block(*nxt), pure=False, **kw)
+                fut = client.submit(_solve_range, grid_f, *nxt, pure=False, **kw)
                 futures[fut] = nxt
 
         for _ in range(window):
