@@ -56,7 +56,7 @@ def test_a_failing_sweep_leaves_the_previous_store_and_no_staging(tmp_path, monk
     with pytest.raises(RuntimeError):
         sweep_to_store(store, "new", Scene(), rtol=1e-6, chunk=20, **AXES)
     assert _sha(store) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.nc", "s.nc.lock"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.nc"]  # no staging, no lock file left
 
 
 def test_a_killed_sweep_leaves_the_previous_store_intact(tmp_path):

@@ -28,7 +28,7 @@ from afmpipe.core import __version__
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("afmpipe", "impact")
 #: The optional-dependency groups, named for what they add.
-EXTRAS = {"dask", "notebook", "export", "browser", "docs", "test"}
+EXTRAS = {"dask", "notebook", "export", "browser", "docs", "zarr", "test"}
 #: The session the fresh venv runs: enough curves on the demo's set points for a short run.
 SYNTH_ARGS = ("--n-curves", "60", "--n-samples", "150", "--seed", "5", "--quiet")
 

@@ -396,8 +396,9 @@ def _curves_table(store: Path) -> str:
     for i in range(min(ds.sizes["curve"], 12)):
         f = float(ds["f_crit"][i])
         bits = [n for n in (flags.data_vars if flags is not None else []) if bool(flags[n][i])]
-        rows.append([f"``{ds['file'].values[i]}:{int(ds['index_in_file'].values[i])}``", "NaN" if np.isnan(f) else f"{f * 1e9:.3g}",
-                     f"{float(ds['snr'][i]):.3g}", int(ds["n_events"][i]), ", ".join(bits)])
+        label = f"``{ds['file'].values[i]}:{int(ds['index_in_file'].values[i])}``"
+        rows.append([label, "NaN" if np.isnan(f) else f"{f * 1e9:.3g}", f"{float(ds['snr'][i]):.3g}",
+                     int(ds["n_events"][i]), ", ".join(bits)])
     return _table(["curve", "F_crit [nN]", "S/N", "events", "quality flags"], rows, "40 15 10 10 25")
 
 
