@@ -13,6 +13,9 @@ module imports numba (0.3-0.5 s), so it is imported only when a pull-off is comp
 * :func:`window_level` -- the deepest level at full resolution (:mod:`.levels`, sections 2-5): the
   window detrended by the free baseline, the ringing test and the window's noise, the running
   mean and the bottom region, the sharp jump ending it, and the local line / parabola / hinge fit.
+* :func:`saturated` -- the detector rails at the bottom (its run counted by :func:`window_level`
+  while the window is in cache) and at the start of contact, against the export's quantisation
+  (:mod:`.flags`).
 * :func:`line_at` -- the end of a short least-squares line (the contact tests).
 
 ``error_model="numpy"``: a division by zero gives inf or NaN, as in the NumPy steps, where the
@@ -47,6 +50,8 @@ from .settings import (
     JUMP_SIGMA,
     LOCAL_NOISE,
     MIN_FREE_BLOCKS,
+    RAIL_QUANTISATION,
+    RAIL_RUN,
     SEED_BLOCKS,
     SMOOTH_NOISE,
     WELL_MODEL,
@@ -54,7 +59,7 @@ from .settings import (
     WINDOW_BLOCKS,
 )
 
-__all__ = ["block_means", "window_level", "WINDOW_RESULTS"]
+__all__ = ["block_means", "window_level", "WINDOW_RESULTS", "saturated"]
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 _SQRT6, _SQRT_2_PI = math.sqrt(6.0), math.sqrt(2.0 / math.pi)  # mean |N(0, 6)| = sqrt(6) sqrt(2/pi)
@@ -467,7 +472,7 @@ def _local_fit(yd, ok, width, first, last, sharp, sigma_w, sm):  # pragma: no co
 
 # --------------------------------------------------------------------------------- the level (1-5)
 #: The per-curve outputs of :func:`window_level`, in the order of its result array's columns.
-WINDOW_RESULTS = ("depth", "z", "var", "sharp", "z_jump", "noise")
+WINDOW_RESULTS = ("depth", "z", "var", "sharp", "z_jump", "noise", "rail_run")
 
 
 @njit(**_JIT)
@@ -493,15 +498,16 @@ def window_level(yr, zr, kend, b, bf, kf, y0, slope, x0, sigma, var_w, var_lf, d
 
     Returns
     -------
-    out, y, ok
-        ``out`` N x 6, the columns of :data:`WINDOW_RESULTS` (``sharp`` as 0/1); the window's raw
-        samples and their validity (N x width, for the saturation test).
+    out
+        N x 7, the columns of :data:`WINDOW_RESULTS` (``sharp`` as 0/1; ``rail_run`` the longest run
+        of valid samples equal to the window's least, 0 where fewer than ``RAIL_RUN`` are: the
+        bottom's rail for :func:`saturated`).
     """
     n = yr.shape[0]
     width = WINDOW_BLOCKS * b
-    out = np.empty((n, 6))
-    ys = np.empty((n, width))
-    oks = np.empty((n, width), dtype=np.bool_)
+    out = np.empty((n, 7))
+    ys = np.empty(width)
+    ok = np.empty(width, dtype=np.bool_)
     yd = np.empty(width)
     c = np.empty(width + 1)
     cn = np.empty(width + 1)
@@ -511,8 +517,7 @@ def window_level(yr, zr, kend, b, bf, kf, y0, slope, x0, sigma, var_w, var_lf, d
     for i in range(n):
         w0 = kf[i] * bf + bf // 2 - int(WINDOW_ANCHOR * width)
         z0, dzw = _window(yr, zr, i, w0, width, (kend[i] + 1) * b - 1, y0[i], slope[i], x0[i],
-                          ys[i], oks[i], yd, c, cn)
-        ok = oks[i]
+                          ys, ok, yd, c, cn)
         # the noise at the bottom: the window's own where it is LOCAL_NOISE times the free part's
         sig, sig_w = sigma[i], math.sqrt(var_w[i])
         if not _ringing_mean(yd, width) < LOCAL_NOISE * sigma[i] * _SQRT6 * _SQRT_2_PI:
@@ -550,7 +555,8 @@ def window_level(yr, zr, kend, b, bf, kf, y0, slope, x0, sigma, var_w, var_lf, d
         out[i, 3] = 1.0 if sharp else 0.0
         out[i, 4] = z0 + (last + 0.5) * dzw if sharp else np.nan
         out[i, 5] = sig
-    return out, ys, oks
+        out[i, 6] = _rail_run(ys, ok, width, True)
+    return out
 
 
 # --------------------------------------------------------------------- the free baseline (4)
@@ -1023,4 +1029,66 @@ def approach_means(y, z, first, n_app, width, m, m_max):  # pragma: no cover - c
             tok[j] = inside and j < m[i] and np.isfinite(ty[j]) and np.isfinite(tz[j])
         out[i, 4] = _line_end(ty, tok, m_max, m[i] - 1.0, half)
         out[i, 5] = _line_end(tz, tok, m_max, m[i] - 1.0, half)
+    return out
+
+
+# ------------------------------------------------------------------------------ saturation (7)
+@njit(**_JIT)
+def _rail_run(y, ok, m, lowest):  # pragma: no cover - compiled
+    """The longest run of valid ``y[:m]`` equal to their least (``lowest``) or greatest; 0 where fewer
+    than ``RAIL_RUN`` samples equal it (no rail to look at closely)."""
+    ext = np.inf if lowest else -np.inf
+    for j in range(m):
+        if ok[j] and ((y[j] < ext) if lowest else (y[j] > ext)):
+            ext = y[j]
+    count = run = best = 0
+    for j in range(m):
+        if ok[j] and y[j] == ext:
+            count += 1
+            run += 1
+            if run > best:
+                best = run
+        else:
+            run = 0
+    return float(best) if count >= RAIL_RUN else 0.0
+
+
+@njit(**_JIT)
+def _equal_run(yr, i, start, width, lr):  # pragma: no cover - compiled
+    """The longest run of equal neighbours among row ``i``'s valid samples in [start, start + width)
+    (pairs of consecutive columns both inside the row and finite): the export's quantisation."""
+    run = best = 0
+    for j in range(width - 1):
+        a, b = start + j, start + j + 1
+        inside = (0 <= a) and (b < lr)
+        if inside and np.isfinite(yr[i, a]) and np.isfinite(yr[i, b]) and yr[i, a] == yr[i, b]:
+            run += 1
+            if run > best:
+                best = run
+        else:
+            run = 0
+    return best
+
+
+@njit(**_JIT)
+def saturated(yr, kend, b, rail_bottom):  # pragma: no cover - compiled
+    """Per curve, a detector rail (:func:`afmpipe.pulloff.flags.saturated`): the bottom's run
+    ``rail_bottom`` (from :func:`window_level`) or the run of samples equal to the greatest of the
+    retract's first two blocks, at least ``RAIL_RUN`` long and ``RAIL_QUANTISATION`` times the
+    longest run of equal neighbours in the last two blocks (plus one)."""
+    n, lr = yr.shape
+    m = min(2 * b, lr)
+    out = np.zeros(n, dtype=np.bool_)
+    head = np.empty(m)
+    ok = np.empty(m, dtype=np.bool_)
+    for i in range(n):
+        for j in range(m):
+            head[j] = yr[i, j]
+            ok[j] = np.isfinite(head[j])
+        run_top = _rail_run(head, ok, m, False)
+        if run_top == 0.0 and rail_bottom[i] == 0.0:
+            continue
+        same = _equal_run(yr, i, max(kend[i] - 1, 0) * b, 2 * b, lr)
+        need = max(RAIL_RUN, RAIL_QUANTISATION * (same + 1))
+        out[i] = rail_bottom[i] >= need or run_top >= need
     return out

@@ -59,7 +59,7 @@ def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fract
     nz = noise(blk, line, var_blocks)
     fr = line.below(blk.fmean, blk.fz)
     lev = deepest_level(blk, line, fr, k_free, nz.sigma, nz.var_w, nz.var_lf, method)
-    quality[saturated(blk, lev.window)] |= _F["saturated"]
+    quality[saturated(blk, lev)] |= _F["saturated"]
     f_crit = lev.depth
     with np.errstate(invalid="ignore", divide="ignore"):
         lever = (lev.z - line.x0) ** 2 / np.where(line.sxx > 0, line.sxx, np.inf)

@@ -24,10 +24,10 @@ import numpy as np
 
 from .baseline import Line
 from .blocks import Blocks
-from .levels import Window
-from .rows import gather, line_at, longest_run, wls
+from .levels import Level
+from .rows import gather, line_at, wls
 from .segments import Approach, contact_samples
-from .settings import CONTACT_FRACTION, CONTACT_SIGMA, FINE, LF_EXTRAPOLATION, RAIL_QUANTISATION, RAIL_RUN
+from .settings import CONTACT_FRACTION, CONTACT_SIGMA, FINE, LF_EXTRAPOLATION
 
 __all__ = ["contact", "saturated"]
 
@@ -87,38 +87,11 @@ def contact(blk: Blocks, line: Line, app: Approach, nret: np.ndarray, var_w: np.
     return np.fmax(above_ret, above_app), touched, by_app
 
 
-def _rail(vals: np.ndarray, ok: np.ndarray, extreme: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rows with at least ``RAIL_RUN`` samples equal to ``extreme`` (the candidates, by a count), and
-    the longest run of such samples in them."""
-    hit = vals == extreme[:, None]  # a finite extreme: only valid samples equal it
-    if not ok.all():
-        hit &= ok
-    cand = np.flatnonzero(np.count_nonzero(hit, axis=1) >= RAIL_RUN)
-    return cand, longest_run(hit[cand])
+def saturated(blk: Blocks, lev: Level) -> np.ndarray:
+    """Detector saturation at the bottom (the window's least sample) or at the start of contact (the
+    greatest of the retract's first two blocks): a run of equal samples a rail explains and the
+    export's quantisation does not (module docstring); compiled
+    (:func:`afmpipe.pulloff._kernels.saturated`, the bottom's run counted with the window)."""
+    from ._kernels import saturated as compiled
 
-
-def saturated(blk: Blocks, win: Window) -> np.ndarray:
-    """Detector saturation at the bottom (the window's minimum) or at the start of contact (the
-    maximum of the retract's first two blocks): a run of equal samples a rail explains and the
-    export's quantisation does not (module docstring). Only curves with ``RAIL_RUN`` equal extreme
-    samples are looked at closely."""
-    n, lr = blk.yr.shape
-    out = np.zeros(n, dtype=bool)
-    low = win.y.min(1) if win.all_ok else np.where(win.ok, win.y, np.inf).min(1)
-    head = blk.yr[:, : min(2 * blk.b, lr)]
-    head_ok = np.isfinite(head)
-    top = head.max(1) if head_ok.all() else np.where(head_ok, head, -np.inf).max(1)
-    cand_b, run_b = _rail(win.y, win.ok, low)
-    cand_t, run_t = _rail(head, head_ok, top)
-    cand = np.union1d(cand_b, cand_t)
-    if cand.size == 0:
-        return out
-    # the export's quantisation: the longest run of equal neighbours in the free part
-    tail_start = np.maximum(blk.kend[cand] - 1, 0) * blk.b
-    tail, tail_ok = gather(blk.yr[cand], tail_start, 2 * blk.b, blk.lim[cand])
-    same = tail_ok[:, 1:] & tail_ok[:, :-1] & (tail[:, 1:] == tail[:, :-1])
-    need = np.zeros(n, dtype=np.int64)
-    need[cand] = np.maximum(RAIL_RUN, RAIL_QUANTISATION * (longest_run(same) + 1))
-    out[cand_b] |= run_b >= need[cand_b]
-    out[cand_t] |= run_t >= need[cand_t]
-    return out
+    return compiled(blk.yr, np.ascontiguousarray(blk.kend, dtype=np.int64), blk.b, lev.rail_run)

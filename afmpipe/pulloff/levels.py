@@ -37,7 +37,7 @@ import numpy as np
 from .baseline import Line
 from .blocks import Blocks
 
-__all__ = ["Window", "Level", "deepest_block", "deepest_level"]
+__all__ = ["Level", "deepest_block", "deepest_level"]
 
 
 def deepest_block(blk: Blocks, fr: np.ndarray, k_free: np.ndarray):
@@ -51,20 +51,6 @@ def deepest_block(blk: Blocks, fr: np.ndarray, k_free: np.ndarray):
     return compiled(fr, np.ascontiguousarray(k_free, dtype=np.int64), blk.nf)
 
 
-class Window(NamedTuple):
-    """The full-resolution window at the bottom (``WINDOW_BLOCKS`` coarse blocks with the deepest
-    fine block at ``WINDOW_ANCHOR`` of it): its raw samples (N x width; outside the retract the
-    nearest sample) and their validity."""
-
-    y: np.ndarray
-    ok: np.ndarray
-    all_ok: bool
-
-    @property
-    def width(self) -> int:
-        return self.y.shape[1]
-
-
 class Level(NamedTuple):
     """The deepest attached level per curve, in the detrended frame (the baseline is 0 there)."""
 
@@ -76,7 +62,7 @@ class Level(NamedTuple):
     kf: np.ndarray  # the deepest fine block
     block_depth: np.ndarray  # its depth below the baseline (the same for either method)
     noise: np.ndarray  # the noise sigma at the bottom: the free part's, or the window's if larger
-    window: Window
+    rail_run: np.ndarray  # the longest run of the window's samples at its least (0: under RAIL_RUN)
 
 
 
@@ -99,9 +85,9 @@ def deepest_level(blk: Blocks, line: Line, fr: np.ndarray, k_free: np.ndarray, s
 
     kf, depth0 = deepest_block(blk, fr, k_free)
     f = np.ascontiguousarray
-    out, y, ok = window_level(blk.yr, blk.zr, f(blk.kend, dtype=np.int64), blk.b, blk.bf,
+    out = window_level(blk.yr, blk.zr, f(blk.kend, dtype=np.int64), blk.b, blk.bf,
                               f(kf, dtype=np.int64), f(line.y0, dtype=float), f(line.slope, dtype=float),
                               f(line.x0, dtype=float), f(sigma, dtype=float), f(var_w, dtype=float),
                               f(var_lf, dtype=float), f(depth0, dtype=float), method == "fit")
-    depth, z, var, sharp, z_jump, noise = out.T
-    return Level(depth, z, var, sharp.astype(bool), z_jump, kf, depth0, noise, Window(y, ok, bool(ok.all())))
+    depth, z, var, sharp, z_jump, noise, rail_run = out.T
+    return Level(depth, z, var, sharp.astype(bool), z_jump, kf, depth0, noise, np.ascontiguousarray(rail_run))

@@ -1,15 +1,15 @@
 """Row-wise operations on (curve x sample) arrays: one curve a row, every function a loop over rows.
 
-These are the array kernels of the pull-off sections: sums, weighted lines, medians, gathers and run
-lengths per row, over whole chunks of curves; ``line_at`` and ``masked_median`` call their compiled
-per-row loops in :mod:`._kernels`. Masked entries are excluded by weights or by ``+inf`` padding.
+These are the array kernels of the pull-off sections: sums, weighted lines, medians and gathers
+per row, over whole chunks of curves; ``line_at`` and ``masked_median`` call their compiled per-row
+loops in :mod:`._kernels`. Masked entries are excluded by weights or by ``+inf`` padding.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rowsum", "wls", "line_at", "masked_median", "gather", "longest_run"]
+__all__ = ["rowsum", "wls", "line_at", "masked_median", "gather"]
 
 
 def rowsum(a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
@@ -93,12 +93,3 @@ def _gather_by_index(a: np.ndarray, start: np.ndarray, width: int, limit: np.nda
     vals = a[np.arange(n)[:, None], idx] if m else np.zeros(idx.shape)
     ok &= np.isfinite(vals)
     return vals, ok
-
-
-def longest_run(cond: np.ndarray) -> np.ndarray:
-    """Length of the longest run of True along axis 1 (0 for none)."""
-    if cond.shape[1] == 0:
-        return np.zeros(cond.shape[0], dtype=np.int64)
-    c = np.cumsum(cond, axis=1)
-    reset = np.maximum.accumulate(np.where(cond, 0, c), axis=1)
-    return (c - reset).max(1)
