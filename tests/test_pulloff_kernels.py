@@ -70,9 +70,48 @@ def test_block_means_are_the_means_of_the_blocks():
     assert not bvalid[2, 0] and bvalid.sum() == bvalid.size - 1
 
 
+def _longest_true_run(cond):
+    """The independent reference: the longest run of True, by splitting the row at its False."""
+    return max((len(r) for r in "".join("1" if c else "0" for c in cond).split("0")), default=0)
+
+
+def test_rail_runs_and_saturation_against_a_plain_reference():
+    """The rail at an extreme: the longest run of valid samples equal to it (0 under RAIL_RUN equal
+    samples), and saturation: a rail of RAIL_QUANTISATION x (the tail's longest equal run + 1)."""
+    from afmpipe.pulloff.settings import RAIL_QUANTISATION, RAIL_RUN
+
+    rng = np.random.default_rng(5)
+    b, seen = 8, set()
+    for _ in range(300):
+        lr = int(rng.integers(4 * b, 8 * b))
+        y = np.round(rng.normal(size=lr) * rng.uniform(0.3, 3))  # ties everywhere
+        y[rng.random(lr) < 0.05] = np.nan
+        if rng.random() < 0.5:  # a rail at the top of contact
+            y[int(rng.integers(0, 3)): int(rng.integers(4, 2 * b))] = 9.0
+        ok = np.isfinite(y)
+        for lowest in (True, False):
+            ext = np.nanmin(y) if lowest else np.nanmax(y)
+            hit = ok & (y == ext)
+            ref = _longest_true_run(hit) if hit.sum() >= RAIL_RUN else 0
+            assert K._rail_run(y, ok, lr, lowest) == ref
+        head = y[: 2 * b]
+        top = _longest_true_run(np.isfinite(head) & (head == np.nanmax(head)))
+        top = top if (head == np.nanmax(head)).sum() >= RAIL_RUN else 0
+        kend = lr // b - 1
+        tail = y[(kend - 1) * b: (kend + 1) * b]
+        same = np.isfinite(tail[1:]) & np.isfinite(tail[:-1]) & (tail[1:] == tail[:-1])
+        need = max(RAIL_RUN, RAIL_QUANTISATION * (_longest_true_run(same) + 1))
+        bottom = float(rng.integers(0, 30))
+        got = K.saturated(y[None, :], np.array([kend]), b, np.array([bottom]))[0]
+        assert got == (bottom >= need or top >= need)
+        seen.add(bool(got))
+    assert seen == {True, False}
+
+
 def test_the_kernels_are_cached_on_disk():
     """The compiled code is reused by the next process (numba's ``cache=True``)."""
-    for name in ("block_means", "free_baseline", "window_level", "line_at", "below_line", "deepest_block"):
+    for name in ("block_means", "free_baseline", "window_level", "line_at", "below_line", "deepest_block",
+                 "saturated"):
         assert getattr(K, name)._cache.__class__.__name__ != "NullCache", name
 
 

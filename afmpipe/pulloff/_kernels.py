@@ -245,14 +245,14 @@ def _bottom_region(c, cn, ok, width, hw, sigma, s):  # pragma: no cover - compil
     """The running mean of ``2 hw + 1`` samples (``s``, +inf where invalid) and the run around its
     minimum within ``BOTTOM_FRACTION`` of its depth (or two of its sigmas): (first, last, depth)."""
     h = min(hw, (width - 1) // 2)
-    i0 = 0
+    i0, low = 0, np.inf
     for j in range(width):
         lo, hi = max(j - h, 0), min(j + h + 1, width)
         k = cn[hi] - cn[lo]
-        s[j] = (c[hi] - c[lo]) / k if (k > 0 and ok[j]) else np.inf
-        if s[j] < s[i0]:
-            i0 = j
-    low = s[i0]
+        v = (c[hi] - c[lo]) / k if (k > 0 and ok[j]) else np.inf
+        s[j] = v
+        if v < low or j == 0:  # the first least (a register, not a reload of s[i0])
+            i0, low = j, v
     depth = -low
     thr = low + max(BOTTOM_FRACTION * max(depth, 0.0), 2 * sigma / math.sqrt(2 * hw + 1))
     first, last = 0, width - 1
