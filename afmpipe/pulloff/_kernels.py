@@ -16,7 +16,8 @@ module imports numba (0.3-0.5 s), so it is imported only when a pull-off is comp
 * :func:`saturated` -- the detector rails at the bottom (its run counted by :func:`window_level`
   while the window is in cache) and at the start of contact, against the export's quantisation
   (:mod:`.flags`).
-* :func:`line_at` -- the end of a short least-squares line (the contact tests).
+* :func:`contact` -- repulsive contact at the retract's start or the approach's end (:mod:`.flags`).
+* :func:`line_at` -- the end of a short least-squares line.
 
 ``error_model="numpy"``: a division by zero gives inf or NaN, as in the NumPy steps, where the
 result is then masked. ``nogil``: the chunks of a force map run on threads
@@ -40,6 +41,8 @@ from numba import njit
 from .settings import (
     BELOW_DATA_SIGMA,
     BOTTOM_FRACTION,
+    CONTACT_FRACTION,
+    CONTACT_SIGMA,
     CURVATURE_SIGMA,
     FAR_HALF_SIGMA,
     FINE,
@@ -48,6 +51,7 @@ from .settings import (
     HUBER_C,
     JUMP_FRACTION,
     JUMP_SIGMA,
+    LF_EXTRAPOLATION,
     LOCAL_NOISE,
     MIN_FREE_BLOCKS,
     RAIL_QUANTISATION,
@@ -59,7 +63,7 @@ from .settings import (
     WINDOW_BLOCKS,
 )
 
-__all__ = ["block_means", "window_level", "WINDOW_RESULTS", "saturated"]
+__all__ = ["block_means", "window_level", "WINDOW_RESULTS", "saturated", "contact"]
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 _SQRT6, _SQRT_2_PI = math.sqrt(6.0), math.sqrt(2.0 / math.pi)  # mean |N(0, 6)| = sqrt(6) sqrt(2/pi)
@@ -1092,3 +1096,82 @@ def saturated(yr, kend, b, rail_bottom):  # pragma: no cover - compiled
         need = max(RAIL_RUN, RAIL_QUANTISATION * (same + 1))
         out[i] = rail_bottom[i] >= need or run_top >= need
     return out
+
+
+# ---------------------------------------------------------------------------------- contact (7)
+@njit(**_JIT)
+def _contact_line(zmean0, bmean0, bvalid, span, depth, sig_b):  # pragma: no cover - compiled
+    """Whether the coarse blocks before ``span`` fall along a least-squares line (a contact line) over
+    at least three blocks, by ``2 CONTACT_SIGMA`` sigmas of the fall and by more than ``depth``."""
+    nb = zmean0.shape[0]
+    sw = swx = swy = 0.0
+    for k in range(nb):
+        w = 1.0 if (bvalid[k] and k < span) else 0.0
+        sw += w
+        swx += w * zmean0[k]
+        swy += w * bmean0[k]
+    x0 = swx / sw
+    y0 = swy / sw
+    sxx = swdx = swdxy = 0.0
+    for k in range(nb):
+        w = 1.0 if (bvalid[k] and k < span) else 0.0
+        wdx = w * (zmean0[k] - x0)
+        sxx += wdx * (zmean0[k] - x0)
+        swdx += wdx
+        swdxy += wdx * bmean0[k]
+    slope = (swdxy - y0 * swdx) / sxx
+    if not np.isfinite(slope):
+        slope = 0.0
+    dz = zmean0[min(span, nb - 1)] - zmean0[0]
+    fall = -slope * dz
+    sd = sig_b * abs(dz) / math.sqrt(sxx if sxx > 0 else np.inf)
+    return (span >= 3) and (fall > 2 * CONTACT_SIGMA * sd) and (fall > depth)
+
+
+@njit(**_JIT)
+def contact(yr, zr, m, fz, zmean0, bmean0, bvalid, b, line, end_force, end_baseline, m_app, var_w, var_lf,
+            kf, depth, level):  # pragma: no cover - compiled
+    """Repulsive contact per curve (:func:`afmpipe.pulloff.flags.contact`, whose docstring gives the
+    tests): the start of the retract (the line through its first ``m`` samples at the first) against
+    the free baseline at the deepest level and the approach's baseline; the approach's end
+    against its own baseline; a contact line down to the deepest level. ``line`` N x 7 as
+    :func:`free_baseline`'s. Returns (contact force, touched, touched by the approach alone)."""
+    n, lr = yr.shape
+    mm = 1
+    for i in range(n):
+        mm = max(mm, m[i])
+    half = 0.5 * (mm - 1)
+    force = np.empty(n)
+    touched = np.empty(n, dtype=np.bool_)
+    by_app = np.empty(n, dtype=np.bool_)
+    ty = np.empty(mm)
+    tok = np.empty(mm, dtype=np.bool_)
+    for i in range(n):
+        cnt = 0
+        for j in range(mm):
+            ty[j] = yr[i, j] if j < lr else 0.0
+            tok[j] = j < lr and j < m[i] and np.isfinite(ty[j]) and np.isfinite(zr[i, j])
+            cnt += 1 if tok[j] else 0
+        start = _line_end(ty, tok, mm, 0.0, half)
+        y0, slope, x0, sw, sxx, sigma = line[i, 0], line[i, 1], line[i, 2], line[i, 3], line[i, 4], line[i, 5]
+        z_ref = fz[i, kf[i]]  # the baseline where the level is (a noisy slope carried to the start
+        if not np.isfinite(z_ref):  # would move the reference by much)
+            z_ref = zmean0[i, 0]
+        above_ret = start - _fmax(y0 + slope * (z_ref - x0), end_baseline[i])
+        above_app = end_force[i] - end_baseline[i]
+        dep = depth[i] if np.isfinite(depth[i]) else 0.0
+        adhesion = _fmax(dep, level[i] if np.isfinite(level[i]) else 0.0)
+        least = CONTACT_FRACTION * max(adhesion, 0.0)
+        # the approach's far baseline is a line through two blocks carried to the end: twice as far
+        # from the middle block as from the far one (a variance of about 5 block variances)
+        var_app = 4 * var_w[i] / m_app[i] + var_lf[i] + 5 * (var_w[i] / b + var_lf[i])
+        app = above_app > _fmax(CONTACT_SIGMA * math.sqrt(var_app), least)
+        lever = (z_ref - x0) ** 2 / (sxx if sxx > 0 else np.inf)
+        var_ref = sigma**2 * (1.0 / _nanmax2(sw, 1e-300) + lever) + LF_EXTRAPOLATION * var_lf[i]
+        sd_start = math.sqrt(4 * var_w[i] / cnt + var_lf[i] + var_ref)
+        falls = (above_ret > _fmax(sd_start, least)) and _contact_line(
+            zmean0[i], bmean0[i], bvalid[i], kf[i] // FINE, depth[i], math.sqrt(var_w[i] / b + var_lf[i]))
+        touched[i] = app or (above_ret > _fmax(CONTACT_SIGMA * sd_start, least)) or falls
+        by_app[i] = app
+        force[i] = _fmax(above_ret, above_app)
+    return force, touched, by_app
