@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from afmpipe.pulloff import _kernels as K
-from afmpipe.pulloff.rows import line_at
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 16, 31, 32, 126, 127, 500])
@@ -47,7 +46,7 @@ def test_line_at_is_the_end_of_the_least_squares_line():
     ok[1] = False
     ok[1, 5] = True  # one sample: its value
     at = rng.uniform(0, 15, 50)
-    got = line_at(vals, ok, at)
+    got = np.array([K._line_end(vals[i], ok[i], 16, at[i], 7.5) for i in range(50)])
     assert np.isnan(got[0]) and got[1] == pytest.approx(vals[1, 5])
     for i in range(2, 50):
         cols = np.flatnonzero(ok[i])
@@ -110,8 +109,8 @@ def test_rail_runs_and_saturation_against_a_plain_reference():
 
 def test_the_kernels_are_cached_on_disk():
     """The compiled code is reused by the next process (numba's ``cache=True``)."""
-    for name in ("block_means", "free_baseline", "window_level", "line_at", "below_line", "deepest_block",
-                 "saturated"):
+    for name in ("block_means", "free_baseline", "window_level", "contact", "below_line", "deepest_block",
+                 "saturated", "tail_variance", "level_only"):
         assert getattr(K, name)._cache.__class__.__name__ != "NullCache", name
 
 

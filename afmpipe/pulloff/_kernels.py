@@ -10,6 +10,8 @@ module imports numba (0.3-0.5 s), so it is imported only when a pull-off is comp
   the coarse means made of them (:mod:`.blocks`).
 * :func:`free_baseline` -- the free part and its robust line (:mod:`.baseline`): the last rise,
   the robust (Huber) line from Tukey's resistant start, the trimmed recovery, the far half's line.
+* :func:`tail_variance`, :func:`level_only` -- the white noise from the far end's blocks and the
+  free part's level alone where its slope cannot be carried to the pull-off (:mod:`.baseline`).
 * :func:`window_level` -- the deepest level at full resolution (:mod:`.levels`, sections 2-5): the
   window detrended by the free baseline, the ringing test and the window's noise, the running
   mean and the bottom region, the sharp jump ending it, and the local line / parabola / hinge fit.
@@ -17,7 +19,6 @@ module imports numba (0.3-0.5 s), so it is imported only when a pull-off is comp
   while the window is in cache) and at the start of contact, against the export's quantisation
   (:mod:`.flags`).
 * :func:`contact` -- repulsive contact at the retract's start or the approach's end (:mod:`.flags`).
-* :func:`line_at` -- the end of a short least-squares line.
 
 ``error_model="numpy"``: a division by zero gives inf or NaN, as in the NumPy steps, where the
 result is then masked. ``nogil``: the chunks of a force map run on threads
@@ -51,6 +52,7 @@ from .settings import (
     HUBER_C,
     JUMP_FRACTION,
     JUMP_SIGMA,
+    LEVER_SPANS,
     LF_EXTRAPOLATION,
     LOCAL_NOISE,
     MIN_FREE_BLOCKS,
@@ -63,7 +65,8 @@ from .settings import (
     WINDOW_BLOCKS,
 )
 
-__all__ = ["block_means", "window_level", "WINDOW_RESULTS", "saturated", "contact"]
+__all__ = ["block_means", "window_level", "WINDOW_RESULTS", "saturated", "contact", "tail_variance",
+           "level_only"]
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 _SQRT6, _SQRT_2_PI = math.sqrt(6.0), math.sqrt(2.0 / math.pi)  # mean |N(0, 6)| = sqrt(6) sqrt(2/pi)
@@ -593,7 +596,7 @@ def _fmax(a, b):  # pragma: no cover - compiled
 @njit(**_JIT)
 def _masked_median(a, mask, buf):  # pragma: no cover - compiled
     """Median of ``a`` over ``mask`` (NaN if empty), ordered as a row of the masked values among
-    +inf pads for the others (NaN last), as :func:`afmpipe.pulloff.rows.masked_median` does: the
+    +inf pads for the others (NaN last), as a sorted row of them would give (NumPy's sort): the
     mean of the middle two of the masked count."""
     nb = a.shape[0]
     cnt = 0
@@ -924,35 +927,6 @@ def free_baseline(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma,
 
 # ------------------------------------------------------------------------------------------- rows
 @njit(**_JIT)
-def line_at(vals, ok, at):  # pragma: no cover - compiled
-    """Per row, the value at column ``at`` of the least-squares line through the valid samples
-    against the column index: a weighted sum of the samples,
-    the weights ``1/n + (u - u0)(at - u0) / Sxx`` of the row's own design; NaN for no sample."""
-    n, m = vals.shape
-    out = np.empty(n)
-    half = 0.5 * (m - 1)
-    for i in range(n):
-        cnt = su = 0.0
-        for j in range(m):
-            if ok[i, j]:
-                cnt += 1.0
-                su += j - half
-        u0 = su / cnt
-        sxx = 0.0
-        for j in range(m):
-            if ok[i, j]:
-                du = (j - half) - u0
-                sxx += du * du
-        lever = ((at[i] - half) - u0) / sxx if sxx > 0 else 0.0
-        acc = 0.0
-        for j in range(m):
-            if ok[i, j]:
-                acc += (1.0 / cnt + ((j - half) - u0) * lever) * vals[i, j]
-        out[i] = acc if cnt > 0 else np.nan
-    return out
-
-
-@njit(**_JIT)
 def below_line(y, x, y0, slope, x0):  # pragma: no cover - compiled
     """Per row, ``y - (y0 + slope (x - x0))``: the samples (or block means) less a straight line per
     row, in one pass (no chunk-wide temporaries)."""
@@ -963,18 +937,6 @@ def below_line(y, x, y0, slope, x0):  # pragma: no cover - compiled
         for j in range(m):
             out[i, j] = y[i, j] - (a + s * (x[i, j] - c))
     return out
-
-
-@njit(**_JIT)
-def masked_median_rows(a, mask):  # pragma: no cover - compiled
-    """Row medians of ``a`` over ``mask`` (:func:`_masked_median` per row)."""
-    n, m = a.shape
-    out = np.empty(n)
-    buf = np.empty(m)
-    for i in range(n):
-        out[i] = _masked_median(a[i], mask[i], buf)
-    return out
-
 
 
 @njit(**_JIT)
@@ -1175,3 +1137,64 @@ def contact(yr, zr, m, fz, zmean0, bmean0, bvalid, b, line, end_force, end_basel
         by_app[i] = app
         force[i] = _fmax(above_ret, above_app)
     return force, touched, by_app
+
+
+# ------------------------------------------------------------------------------------ noise (4)
+@njit(**_JIT)
+def tail_variance(yr, kend, b, n_tail):  # pragma: no cover - compiled
+    """Per curve, the variance of the valid samples within each of the last ``n_tail`` coarse blocks
+    (N x n_tail; raw moments about each block's first valid sample, so an offset does not cancel;
+    NaN for fewer than two samples), and the white noise of one sample from the quieter block (the
+    least finite, non-negative variance; NaN for none), as :func:`afmpipe.pulloff.baseline.noise`
+    needs them."""
+    n, lr = yr.shape
+    var = np.empty((n, n_tail))
+    quiet = np.empty(n)
+    for i in range(n):
+        least = np.inf
+        start = max(kend[i] - (n_tail - 1), 0) * b
+        for q in range(n_tail):
+            first = np.nan
+            s = ss = 0.0
+            cnt = 0
+            for k in range(b):
+                col = start + q * b + k
+                if col < lr and np.isfinite(yr[i, col]):
+                    if cnt == 0:
+                        first = yr[i, col]
+                    d = yr[i, col] - first
+                    s += d
+                    ss += d * d
+                    cnt += 1
+            v = (ss - s * s / cnt) / (cnt - 1)
+            var[i, q] = v
+            if np.isfinite(v) and v >= 0 and v < least:
+                least = v
+        quiet[i] = math.sqrt(least) if np.isfinite(least) else np.nan
+    return var, quiet
+
+
+@njit(**_JIT)
+def level_only(lines, zmean0, bmean0, bvalid, kend, k_free, z_to):  # pragma: no cover - compiled
+    """The free part's median block level without a slope (:func:`afmpipe.pulloff.baseline.level_only`)
+    where the part is too short for its slope to be carried to ``z_to``: farther than
+    ``LEVER_SPANS`` times its length (plus a block) from its centre. ``lines`` N x 7 as
+    :func:`free_baseline`'s; returns (the lines, where the level alone was taken)."""
+    n, nb = bmean0.shape
+    out = lines.copy()
+    short = np.zeros(n, dtype=np.bool_)
+    buf = np.empty(nb)
+    mask = np.empty(nb, dtype=np.bool_)
+    for i in range(n):
+        span = zmean0[i, kend[i]] - zmean0[i, min(k_free[i], kend[i])]
+        reach = abs(lines[i, 2] - z_to[i])
+        if not reach > LEVER_SPANS * (abs(span) + abs(zmean0[i, 1] - zmean0[i, 0])):
+            continue
+        for k in range(nb):
+            mask[k] = bvalid[i, k] and k >= k_free[i]
+        level = _masked_median(bmean0[i], mask, buf)
+        short[i] = True
+        out[i, 0] = level if np.isfinite(level) else lines[i, 0]
+        out[i, 1] = 0.0
+        out[i, 4] = np.inf
+    return out, short

@@ -32,11 +32,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .blocks import Blocks
-from .rows import gather, masked_median
-from .settings import LEVER_SPANS
 
-__all__ = ["Line", "not_detached", "free_baseline", "Noise", "within_block_variance",
-           "quiet_block_noise", "noise", "level_only"]
+__all__ = ["Line", "not_detached", "free_baseline", "Noise", "tail_noise", "noise", "level_only"]
 
 
 class Line(NamedTuple):
@@ -63,14 +60,6 @@ class Line(NamedTuple):
             return self.y0[:, None] + self.slope[:, None] * (x - self.x0[:, None])
         return self.y0 + self.slope * (x - self.x0)
 
-    def prediction_sd(self, x: np.ndarray, scale: np.ndarray, max_lever: float = np.inf) -> np.ndarray:
-        """Standard deviation of a new point about the line at ``x`` (rows of x), for point scatter
-        ``scale``; the slope's share (the lever) at most ``max_lever`` times the scatter's."""
-        with np.errstate(invalid="ignore", divide="ignore"):
-            lever = (x - self.x0[:, None]) ** 2 / np.where(self.sxx > 0, self.sxx, np.inf)[:, None]
-            lever = np.minimum(lever, max_lever)
-            return scale[:, None] * np.sqrt(1.0 + 1.0 / np.maximum(self.sw, 1e-300)[:, None] + lever)
-
 
 def not_detached(blk: Blocks) -> np.ndarray:
     """Curves whose probe never let go: the lowest block is the last one and the force still falls
@@ -85,24 +74,22 @@ def not_detached(blk: Blocks) -> np.ndarray:
     return (km >= kend) & (s_start < 0) & (s_end < 0.5 * s_start)
 
 
-def _where(cond: np.ndarray, a: Line, b: Line) -> Line:
-    """Per row, line ``a`` where ``cond``, else ``b``."""
-    return Line(*(np.where(cond, u, v) for u, v in zip(a, b, strict=True)))
-
-
 def level_only(blk: Blocks, line: Line, k_free: np.ndarray, z_to: np.ndarray) -> Line:
     """The free part's median level without a slope where the part is too short for its slope to be
     carried to ``z_to`` (the deepest level): farther than ``LEVER_SPANS`` times its own length from
-    its centre. Returns (line, where the level alone was taken)."""
-    rows = blk.rows
-    mask = blk.bvalid & (blk.kidx >= k_free[:, None])
-    span = blk.zmean0[rows, blk.kend] - blk.zmean0[rows, np.minimum(k_free, blk.kend)]
-    reach = np.abs(line.x0 - z_to)
-    short = reach > LEVER_SPANS * (np.abs(span) + np.abs(blk.zmean0[:, 1] - blk.zmean0[:, 0]))
-    level = masked_median(blk.bmean0, mask)
-    flat = Line(np.where(np.isfinite(level), level, line.y0), np.zeros_like(line.slope), line.x0, line.sw,
-                np.full_like(line.sxx, np.inf), line.sigma, line.rsigma)
-    return _where(short, flat, line), short
+    its centre (compiled: :func:`afmpipe.pulloff._kernels.level_only`). Returns (line, where the
+    level alone was taken)."""
+    from ._kernels import level_only as compiled
+
+    f = np.ascontiguousarray
+    lines, short = compiled(_columns(line), blk.zmean0, blk.bmean0, blk.bvalid, f(blk.kend, dtype=np.int64),
+                            f(k_free, dtype=np.int64), f(z_to, dtype=float))
+    return Line(*lines.T), short
+
+
+def _columns(line: Line) -> np.ndarray:
+    """The line as N x 7 columns (the compiled kernels' form)."""
+    return np.column_stack([np.asarray(c, dtype=float) for c in line])
 
 
 def free_baseline(blk: Blocks, sig_bw: np.ndarray, event_sigma: float, event_fraction: float):
@@ -141,39 +128,14 @@ class Noise(NamedTuple):
 _NT = 2  # blocks at the far end whose within-block variance gives the white noise
 
 
-def _tail(blk: Blocks):
-    """The last :data:`_NT` valid coarse blocks at full resolution: (N x _NT x b values, validity)."""
-    yr, b, nb, kend = blk.yr, blk.b, blk.nb, blk.kend
-    n = yr.shape[0]
-    if (kend == nb - 1).all():  # every curve valid to its last block (force maps): a view
-        tail = yr[:, (nb - _NT) * b : nb * b]
-        ok = np.ones(tail.shape, dtype=bool) if blk.bvalid.all() else np.isfinite(tail)
-    else:
-        tail, ok = gather(yr, np.maximum(kend - (_NT - 1), 0) * b, _NT * b, blk.lim)
-    return tail.reshape(n, _NT, b), ok.reshape(n, _NT, b)
+def tail_noise(blk: Blocks) -> tuple[np.ndarray, np.ndarray]:
+    """Per curve: the variance of the samples within each of the last two valid blocks (N x 2, the
+    tilt within a block not yet removed), and the white noise of one sample from the quieter of
+    them (a jump in one would inflate their mean variance; a quantised export defeats estimates
+    from sample steps). Compiled: :func:`afmpipe.pulloff._kernels.tail_variance`."""
+    from ._kernels import tail_variance
 
-
-def within_block_variance(blk: Blocks) -> np.ndarray:
-    """Per curve: the variance of the samples within each of the last two blocks (N x 2), the tilt
-    within a block not yet removed."""
-    tail, ok = _tail(blk)
-    # raw moments about each block's first valid sample (no cancellation of an offset)
-    if ok.all():
-        d, cnt = tail - tail[:, :, :1], blk.b
-    else:
-        first = np.take_along_axis(tail, ok.argmax(2)[:, :, None], 2)
-        d, cnt = np.where(ok, tail - first, 0.0), ok.sum(2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.einsum("ijk->ij", d)
-        return (np.einsum("ijk,ijk->ij", d, d) - s * s / cnt) / (cnt - 1)
-
-
-def quiet_block_noise(var_blocks: np.ndarray) -> np.ndarray:
-    """The white noise of one sample from the quieter of the last two blocks (a jump in one of them
-    would inflate their mean variance; a quantised export defeats estimates from sample steps)."""
-    with np.errstate(invalid="ignore"):
-        v = np.nanmin(np.where(np.isfinite(var_blocks) & (var_blocks >= 0), var_blocks, np.inf), axis=1)
-        return np.sqrt(np.where(np.isfinite(v), v, np.nan))
+    return tail_variance(blk.yr, np.ascontiguousarray(blk.kend, dtype=np.int64), blk.b, _NT)
 
 
 def noise(blk: Blocks, line: Line, var_blocks: np.ndarray) -> Noise:

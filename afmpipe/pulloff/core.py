@@ -8,7 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ..curves import QUALITY_FLAGS
-from .baseline import free_baseline, level_only, noise, not_detached, quiet_block_noise, within_block_variance
+from .baseline import free_baseline, level_only, noise, not_detached, tail_noise
 from .blocks import block_size, block_statistics
 from .events import rupture_events
 from .flags import contact, saturated
@@ -50,8 +50,8 @@ def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fract
     blk = block_statistics(yr, zr, b, nb)
     quality = np.zeros(yr.shape[0], dtype=np.uint16)
     stuck = not_detached(blk)
-    var_blocks = within_block_variance(blk)
-    sig_bw = quiet_block_noise(var_blocks) / np.sqrt(b)  # the white noise of a block mean
+    var_blocks, quiet = tail_noise(blk)
+    sig_bw = quiet / np.sqrt(b)  # the white noise of a block mean
     line, k_free, too_few, plain = free_baseline(blk, np.where(np.isfinite(sig_bw), sig_bw, 0.0),
                                                  event_sigma, event_fraction)
     fr = line.below(blk.fmean, blk.fz)
