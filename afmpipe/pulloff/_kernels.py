@@ -1002,21 +1002,28 @@ def approach_means(y, z, first, n_app, width, m, m_max):  # pragma: no cover - c
 @njit(**_JIT)
 def _rail_run(y, ok, m, lowest):  # pragma: no cover - compiled
     """The longest run of valid ``y[:m]`` equal to their least (``lowest``) or greatest; 0 where fewer
-    than ``RAIL_RUN`` samples equal it (no rail to look at closely)."""
-    ext = np.inf if lowest else -np.inf
+    than ``RAIL_RUN`` samples equal it (no rail to look at closely). One pass finds the extreme and
+    counts its samples (the greatest as the least of -y: negation is exact); only a row with enough
+    of them is passed over again for the run."""
+    sign = 1.0 if lowest else -1.0
+    ext, count = np.inf, 0
     for j in range(m):
-        if ok[j] and ((y[j] < ext) if lowest else (y[j] > ext)):
-            ext = y[j]
-    count = run = best = 0
+        if ok[j]:
+            v = sign * y[j]
+            if v < ext:
+                ext, count = v, 1
+            elif v == ext:
+                count += 1
+    if count < RAIL_RUN:
+        return 0.0
+    run = best = 0
     for j in range(m):
-        if ok[j] and y[j] == ext:
-            count += 1
+        if ok[j] and sign * y[j] == ext:
             run += 1
-            if run > best:
-                best = run
+            best = max(best, run)
         else:
             run = 0
-    return float(best) if count >= RAIL_RUN else 0.0
+    return float(best)
 
 
 @njit(**_JIT)
