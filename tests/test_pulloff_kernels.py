@@ -129,3 +129,24 @@ def test_chunks_on_threads_give_the_serial_result(monkeypatch):
     threaded = pulloff_arrays(sc.force, sc.piezo_height)
     for key, val in serial.items():
         np.testing.assert_array_equal(threaded[key], val, err_msg=key)
+
+
+def test_single_rise_against_array_operations():
+    """The coarse test of the events against the same rule written with array operations."""
+    rng = np.random.default_rng(6)
+    n, nb = 400, 32
+    br = np.cumsum(rng.normal(size=(n, nb)), axis=1) - rng.uniform(0, 6, (n, 1))
+    br[rng.random((n, nb)) < 0.02] = np.nan
+    k_free = rng.integers(0, nb, n)
+    thr = rng.uniform(0.5, 4, n)
+    low = 0.35 * thr[:, None]
+    cand = np.zeros((n, nb), dtype=bool)
+    with np.errstate(invalid="ignore"):
+        lag2, bend = br[:, 2:] - br[:, :-2], br[:, 2:] - 2 * br[:, 1:-1] + br[:, :-2]
+        cand[:, 1:-1] = ((lag2 > low) | (bend > low)) & (br[:, :-2] < -low)
+    cand &= np.arange(nb)[None, :] < np.where(k_free > 0, k_free + 2, nb)[:, None]
+    starts = cand[:, 1:] & ~cand[:, :-1]
+    ref = (starts.sum(1) + cand[:, 0] <= 1) & (cand.sum(1) <= 3)
+    got = K.single_rise(br, k_free, thr, 0.35)
+    np.testing.assert_array_equal(got, ref)
+    assert 0 < ref.sum() < n

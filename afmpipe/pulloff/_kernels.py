@@ -18,6 +18,7 @@ module imports numba (0.3-0.5 s), so it is imported only when a pull-off is comp
 * :func:`saturated` -- the detector rails at the bottom (its run counted by :func:`window_level`
   while the window is in cache) and at the start of contact, against the export's quantisation
   (:mod:`.flags`).
+* :func:`single_rise` -- the curves whose coarse blocks show one rise at most (:mod:`.events`).
 * :func:`contact` -- repulsive contact at the retract's start or the approach's end (:mod:`.flags`).
 
 ``error_model="numpy"``: a division by zero gives inf or NaN, as in the NumPy steps, where the
@@ -66,7 +67,7 @@ from .settings import (
 )
 
 __all__ = ["block_means", "window_level", "WINDOW_RESULTS", "saturated", "contact", "tail_variance",
-           "level_only"]
+           "level_only", "single_rise"]
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 _SQRT6, _SQRT_2_PI = math.sqrt(6.0), math.sqrt(2.0 / math.pi)  # mean |N(0, 6)| = sqrt(6) sqrt(2/pi)
@@ -1205,3 +1206,30 @@ def level_only(lines, zmean0, bmean0, bvalid, kend, k_free, z_to):  # pragma: no
         out[i, 1] = 0.0
         out[i, 4] = np.inf
     return out, short
+
+
+# ----------------------------------------------------------------------------------- events (6)
+@njit(**_JIT)
+def single_rise(br, k_free, thr, share):  # pragma: no cover - compiled
+    """Per curve, whether its coarse blocks less the baseline (``br``) show at most one rise that could
+    be an event (:func:`afmpipe.pulloff.events._single`): a lag-2 rise or a second difference of
+    ``share`` x ``thr``, from a block below the baseline by as much, before two blocks into the free
+    part, in one run of at most three blocks."""
+    n, nb = br.shape
+    out = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        low = share * thr[i]
+        lim = k_free[i] + 2 if k_free[i] > 0 else nb
+        runs = total = 0
+        prev = False
+        for k in range(1, nb - 1):
+            lag2 = br[i, k + 1] - br[i, k - 1]
+            bend = br[i, k + 1] - 2 * br[i, k] + br[i, k - 1]
+            cand = ((lag2 > low) or (bend > low)) and (br[i, k - 1] < -low) and k < lim
+            if cand:
+                total += 1
+                if not prev:
+                    runs += 1
+            prev = cand
+        out[i] = runs <= 1 and total <= 3
+    return out

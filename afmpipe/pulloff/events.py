@@ -88,22 +88,15 @@ def _rises(fr: np.ndarray):
     return after_m - before_m, after_l - before_l, before_m, before_l
 
 
-def _single(br: np.ndarray, kidx: np.ndarray, k_free: np.ndarray, thr: np.ndarray) -> np.ndarray:
+def _single(br: np.ndarray, k_free: np.ndarray, thr: np.ndarray) -> np.ndarray:
     """Curves whose coarse blocks show at most one rise that could be an event: a lag-2 rise, or a
     second difference (a step on a slope), of ``COARSE_SHARE`` of the threshold, starting below the
     baseline, in one run of at most three blocks. Their only event is the deepest level's own jump,
-    and the fine blocks need no look."""
-    line_b = br
-    nb = br.shape[1]
-    cand = np.zeros((len(thr), nb), dtype=bool)
-    with np.errstate(invalid="ignore"):
-        lag2 = line_b[:, 2:] - line_b[:, :-2]
-        bend = line_b[:, 2:] - 2 * line_b[:, 1:-1] + line_b[:, :-2]
-        low = COARSE_SHARE * thr[:, None]
-        cand[:, 1:-1] = ((lag2 > low) | (bend > low)) & (line_b[:, :-2] < -low)
-    cand &= kidx < np.where(k_free > 0, k_free + 2, nb)[:, None]
-    starts = cand[:, 1:] & ~cand[:, :-1]
-    return (starts.sum(1) + cand[:, 0] <= 1) & (cand.sum(1) <= 3)
+    and the fine blocks need no look (compiled: :func:`afmpipe.pulloff._kernels.single_rise`)."""
+    from ._kernels import single_rise
+
+    f = np.ascontiguousarray
+    return single_rise(f(br, dtype=float), f(k_free, dtype=np.int64), f(thr, dtype=float), COARSE_SHARE)
 
 
 def rupture_events(blk: Blocks, fr: np.ndarray, k_free: np.ndarray, kf: np.ndarray, f_crit: np.ndarray,
@@ -140,7 +133,7 @@ def rupture_events(blk: Blocks, fr: np.ndarray, k_free: np.ndarray, kf: np.ndarr
     count = np.ones(n, dtype=np.int64)
     f_last, z_last = f_crit.copy(), np.full(n, np.nan)
     deepest_last = np.ones(n, dtype=bool)
-    look = np.flatnonzero(~_single(br, blk.kidx, k_free, thr_m))
+    look = np.flatnonzero(~_single(br, k_free, thr_m))
     if look.size:
         c, fl, zl, dl = _fine_events(blk, fr[look], look, k_free[look], kf[look], f_crit[look], thr_m[look],
                                      thr_l[look])
