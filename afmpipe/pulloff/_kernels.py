@@ -123,22 +123,24 @@ def block_means(yr, zr, bf, nf):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
-def deepest_block(fr, k_free, nf):  # pragma: no cover - compiled
-    """Per curve, the fine block lowest below the baseline (``fr``: the fine-block means less the
-    baseline) among those before the free part (and its first fine block), the whole retract where
-    no part is attached (``k_free`` 0): (kf, its depth below the baseline)."""
-    n = fr.shape[0]
+def deepest_block(fmean, fz, y0, slope, x0, k_free, nf):  # pragma: no cover - compiled
+    """Per curve, the fine block lowest below the baseline ``y0 + slope (z - x0)`` (the fine-block
+    means less the baseline, computed here as :func:`below_line` does, not stored) among those
+    before the free part (and its first fine block), the whole retract where no part is attached
+    (``k_free`` 0): (kf, its depth below the baseline)."""
+    n = fmean.shape[0]
     kf = np.zeros(n, dtype=np.int64)
     depth = np.empty(n)
     for i in range(n):
         lim = FINE * k_free[i] + 1 if k_free[i] > 0 else nf
-        best, at = np.inf, 0
+        a, s, c = y0[i], slope[i], x0[i]
+        best, at, v_at = np.inf, 0, fmean[i, 0] - (a + s * (fz[i, 0] - c))
         for j in range(min(lim, nf)):
-            v = fr[i, j]
+            v = fmean[i, j] - (a + s * (fz[i, j] - c))
             if np.isfinite(v) and v < best:
-                best, at = v, j
+                best, at, v_at = v, j, v
         kf[i] = at
-        depth[i] = -fr[i, at]
+        depth[i] = -v_at
     return kf, depth
 
 

@@ -54,11 +54,9 @@ def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fract
     sig_bw = quiet / np.sqrt(b)  # the white noise of a block mean
     line, k_free, too_few, plain = free_baseline(blk, np.where(np.isfinite(sig_bw), sig_bw, 0.0),
                                                  event_sigma, event_fraction)
-    fr = line.below(blk.fmean, blk.fz)
-    line, flat = level_only(blk, line, k_free, blk.fz[blk.rows, deepest_block(blk, fr, k_free)[0]])
+    line, flat = level_only(blk, line, k_free, blk.fz[blk.rows, deepest_block(blk, line, k_free)[0]])
     nz = noise(blk, line, var_blocks)
-    fr = line.below(blk.fmean, blk.fz)
-    lev = deepest_level(blk, line, fr, k_free, nz.sigma, nz.var_w, nz.var_lf, method)
+    lev = deepest_level(blk, line, k_free, nz.sigma, nz.var_w, nz.var_lf, method)
     quality[saturated(blk, lev)] |= _F["saturated"]
     f_crit = lev.depth
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -70,7 +68,7 @@ def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fract
         err = np.sqrt(var_base + var_model + lev.var + LF_EXTRAPOLATION * nz.var_lf)
         snr = f_crit / lev.noise
         sig_f = np.sqrt(nz.var_w / blk.bf + nz.var_lf)
-    ev = rupture_events(blk, fr, k_free, lev.kf, f_crit, sig_f, event_fraction, event_sigma,
+    ev = rupture_events(blk, line, k_free, lev.kf, f_crit, sig_f, event_fraction, event_sigma,
                         line.below(blk.bmean, blk.zmean))
     contact_force, touched, touched_app = contact(blk, line, app, nret, nz.var_w, nz.var_lf,
                                                  lev.kf, lev.block_depth, f_crit)

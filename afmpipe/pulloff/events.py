@@ -21,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
+from .baseline import Line
 from .blocks import Blocks
 from .settings import FINE
 
@@ -99,7 +100,7 @@ def _single(br: np.ndarray, k_free: np.ndarray, thr: np.ndarray) -> np.ndarray:
     return single_rise(f(br, dtype=float), f(k_free, dtype=np.int64), f(thr, dtype=float), COARSE_SHARE)
 
 
-def rupture_events(blk: Blocks, fr: np.ndarray, k_free: np.ndarray, kf: np.ndarray, f_crit: np.ndarray,
+def rupture_events(blk: Blocks, line: Line, k_free: np.ndarray, kf: np.ndarray, f_crit: np.ndarray,
                    sig_f: np.ndarray, event_fraction: float, event_sigma: float, br: np.ndarray) -> Events:
     """Count the rupture events (module docstring) and locate the last.
 
@@ -111,8 +112,9 @@ def rupture_events(blk: Blocks, fr: np.ndarray, k_free: np.ndarray, kf: np.ndarr
 
     Parameters
     ----------
-    blk, fr
-        The chunk's blocks and its fine-block means less the free baseline.
+    blk, line
+        The chunk's blocks and its free baseline (the fine-block means less it are formed only for
+        the curves the fine blocks are looked at for).
     k_free, kf
         The first free coarse block and the deepest fine block of each curve.
     f_crit
@@ -124,7 +126,7 @@ def rupture_events(blk: Blocks, fr: np.ndarray, k_free: np.ndarray, kf: np.ndarr
     br
         The coarse-block means less the free baseline.
     """
-    n, nf = fr.shape
+    n = blk.fmean.shape[0]
     sig = np.where(np.isfinite(sig_f), sig_f, 0.0)
     least = event_fraction * np.abs(np.where(np.isfinite(f_crit), f_crit, 0.0))
     thr_m = np.maximum(event_sigma * np.sqrt(2.0 / FINE) * sig, least)
@@ -135,7 +137,9 @@ def rupture_events(blk: Blocks, fr: np.ndarray, k_free: np.ndarray, kf: np.ndarr
     deepest_last = np.ones(n, dtype=bool)
     look = np.flatnonzero(~_single(br, k_free, thr_m))
     if look.size:
-        c, fl, zl, dl = _fine_events(blk, fr[look], look, k_free[look], kf[look], f_crit[look], thr_m[look],
+        sub = Line(*(np.asarray(a)[look] for a in line))
+        fr = sub.below(blk.fmean[look], blk.fz[look])
+        c, fl, zl, dl = _fine_events(blk, fr, look, k_free[look], kf[look], f_crit[look], thr_m[look],
                                      thr_l[look])
         count[look], f_last[look], z_last[look], deepest_last[look] = c, fl, zl, dl
     return Events(np.where(adhesion, np.maximum(count, 1), count), f_last, z_last, deepest_last)

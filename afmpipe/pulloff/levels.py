@@ -40,15 +40,17 @@ from .blocks import Blocks
 __all__ = ["Level", "deepest_block", "deepest_level"]
 
 
-def deepest_block(blk: Blocks, fr: np.ndarray, k_free: np.ndarray):
-    """The fine block lowest below the baseline among those before the free part (and its first fine
-    block, which may hold the final jump); the whole retract where no part is attached.
+def deepest_block(blk: Blocks, line: Line, k_free: np.ndarray):
+    """The fine block lowest below the baseline ``line`` among those before the free part (and its
+    first fine block, which may hold the final jump); the whole retract where no part is attached.
 
     Returns (kf, its depth below the baseline).
     """
     from ._kernels import deepest_block as compiled
 
-    return compiled(fr, np.ascontiguousarray(k_free, dtype=np.int64), blk.nf)
+    f = np.ascontiguousarray
+    return compiled(blk.fmean, blk.fz, f(line.y0, dtype=float), f(line.slope, dtype=float),
+                    f(line.x0, dtype=float), f(k_free, dtype=np.int64), blk.nf)
 
 
 class Level(NamedTuple):
@@ -66,15 +68,14 @@ class Level(NamedTuple):
 
 
 
-def deepest_level(blk: Blocks, line: Line, fr: np.ndarray, k_free: np.ndarray, sigma: np.ndarray,
+def deepest_level(blk: Blocks, line: Line, k_free: np.ndarray, sigma: np.ndarray,
                   var_w: np.ndarray, var_lf: np.ndarray, method: str) -> Level:
     """The deepest attached level of each curve of a chunk (the sections of the module docstring).
 
     Parameters
     ----------
-    blk, line, fr, k_free
-        The chunk's blocks, its free baseline, the fine-block means less the baseline, and the first
-        free coarse block of each curve.
+    blk, line, k_free
+        The chunk's blocks, its free baseline and the first free coarse block of each curve.
     sigma, var_w, var_lf
         The noise sigma and its white and low-frequency variances (the latter does not average out
         over the region).
@@ -83,7 +84,7 @@ def deepest_level(blk: Blocks, line: Line, fr: np.ndarray, k_free: np.ndarray, s
     """
     from ._kernels import window_level
 
-    kf, depth0 = deepest_block(blk, fr, k_free)
+    kf, depth0 = deepest_block(blk, line, k_free)
     f = np.ascontiguousarray
     out = window_level(blk.yr, blk.zr, f(blk.kend, dtype=np.int64), blk.b, blk.bf,
                               f(kf, dtype=np.int64), f(line.y0, dtype=float), f(line.slope, dtype=float),
