@@ -57,10 +57,12 @@ The algorithm (one chunk of curves of one length at a time)
    the count, the last (final detachment) and the adhesion just before it.
 7. **Flags** (:mod:`.flags` and :mod:`.core`): contact, saturation and the rest below.
 
-The per-curve loops of steps 3-5 (the block pass, the free baseline, the deepest level at full
-resolution) and the small row kernels they use are compiled with numba (:mod:`._kernels`, cached
-on disk: only a machine's first process compiles them); the other steps work on a few dozen block
-means per curve with NumPy. numba is imported on the first pull-off, never by ``afmpipe --help``.
+The per-curve loops are compiled with numba (:mod:`._kernels`, cached on disk: only a machine's
+first process compiles them): the block pass, the approach's ends, the free baseline, the far end's
+noise and the level-only fallback, the deepest level at full resolution (with the bottom's rail),
+the contact and saturation tests and the events' coarse pre-test; what is left to NumPy works on a
+few numbers per curve (the noise, ``not_detached``, the flags) or on the few curves whose fine
+blocks the events look at. numba is imported on the first pull-off, never by ``afmpipe --help``.
 
 Noise sigma: the baseline residual standard deviation at full resolution (white within-block
 variance plus the excess variance of the free block means). S/N = F_crit / sigma. ``f_crit_err``
