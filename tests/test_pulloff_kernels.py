@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from afmpipe.pulloff import _kernels as K
-from afmpipe.pulloff.rows import line_at
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 16, 31, 32, 126, 127, 500])
@@ -47,7 +46,7 @@ def test_line_at_is_the_end_of_the_least_squares_line():
     ok[1] = False
     ok[1, 5] = True  # one sample: its value
     at = rng.uniform(0, 15, 50)
-    got = line_at(vals, ok, at)
+    got = np.array([K._line_end(vals[i], ok[i], 16, at[i], 7.5) for i in range(50)])
     assert np.isnan(got[0]) and got[1] == pytest.approx(vals[1, 5])
     for i in range(2, 50):
         cols = np.flatnonzero(ok[i])
@@ -70,9 +69,48 @@ def test_block_means_are_the_means_of_the_blocks():
     assert not bvalid[2, 0] and bvalid.sum() == bvalid.size - 1
 
 
+def _longest_true_run(cond):
+    """The independent reference: the longest run of True, by splitting the row at its False."""
+    return max((len(r) for r in "".join("1" if c else "0" for c in cond).split("0")), default=0)
+
+
+def test_rail_runs_and_saturation_against_a_plain_reference():
+    """The rail at an extreme: the longest run of valid samples equal to it (0 under RAIL_RUN equal
+    samples), and saturation: a rail of RAIL_QUANTISATION x (the tail's longest equal run + 1)."""
+    from afmpipe.pulloff.settings import RAIL_QUANTISATION, RAIL_RUN
+
+    rng = np.random.default_rng(5)
+    b, seen = 8, set()
+    for _ in range(300):
+        lr = int(rng.integers(4 * b, 8 * b))
+        y = np.round(rng.normal(size=lr) * rng.uniform(0.3, 3))  # ties everywhere
+        y[rng.random(lr) < 0.05] = np.nan
+        if rng.random() < 0.5:  # a rail at the top of contact
+            y[int(rng.integers(0, 3)): int(rng.integers(4, 2 * b))] = 9.0
+        ok = np.isfinite(y)
+        for lowest in (True, False):
+            ext = np.nanmin(y) if lowest else np.nanmax(y)
+            hit = ok & (y == ext)
+            ref = _longest_true_run(hit) if hit.sum() >= RAIL_RUN else 0
+            assert K._rail_run(y, ok, lr, lowest) == ref
+        head = y[: 2 * b]
+        top = _longest_true_run(np.isfinite(head) & (head == np.nanmax(head)))
+        top = top if (head == np.nanmax(head)).sum() >= RAIL_RUN else 0
+        kend = lr // b - 1
+        tail = y[(kend - 1) * b: (kend + 1) * b]
+        same = np.isfinite(tail[1:]) & np.isfinite(tail[:-1]) & (tail[1:] == tail[:-1])
+        need = max(RAIL_RUN, RAIL_QUANTISATION * (_longest_true_run(same) + 1))
+        bottom = float(rng.integers(0, 30))
+        got = K.saturated(y[None, :], np.array([kend]), b, np.array([bottom]))[0]
+        assert got == (bottom >= need or top >= need)
+        seen.add(bool(got))
+    assert seen == {True, False}
+
+
 def test_the_kernels_are_cached_on_disk():
     """The compiled code is reused by the next process (numba's ``cache=True``)."""
-    for name in ("block_means", "free_baseline", "window_level", "line_at", "below_line", "deepest_block"):
+    for name in ("block_means", "free_baseline", "window_level", "contact", "below_line", "deepest_block",
+                 "saturated", "tail_variance", "level_only"):
         assert getattr(K, name)._cache.__class__.__name__ != "NullCache", name
 
 
@@ -91,3 +129,24 @@ def test_chunks_on_threads_give_the_serial_result(monkeypatch):
     threaded = pulloff_arrays(sc.force, sc.piezo_height)
     for key, val in serial.items():
         np.testing.assert_array_equal(threaded[key], val, err_msg=key)
+
+
+def test_single_rise_against_array_operations():
+    """The coarse test of the events against the same rule written with array operations."""
+    rng = np.random.default_rng(6)
+    n, nb = 400, 32
+    br = np.cumsum(rng.normal(size=(n, nb)), axis=1) - rng.uniform(0, 6, (n, 1))
+    br[rng.random((n, nb)) < 0.02] = np.nan
+    k_free = rng.integers(0, nb, n)
+    thr = rng.uniform(0.5, 4, n)
+    low = 0.35 * thr[:, None]
+    cand = np.zeros((n, nb), dtype=bool)
+    with np.errstate(invalid="ignore"):
+        lag2, bend = br[:, 2:] - br[:, :-2], br[:, 2:] - 2 * br[:, 1:-1] + br[:, :-2]
+        cand[:, 1:-1] = ((lag2 > low) | (bend > low)) & (br[:, :-2] < -low)
+    cand &= np.arange(nb)[None, :] < np.where(k_free > 0, k_free + 2, nb)[:, None]
+    starts = cand[:, 1:] & ~cand[:, :-1]
+    ref = (starts.sum(1) + cand[:, 0] <= 1) & (cand.sum(1) <= 3)
+    got = K.single_rise(br, k_free, thr, 0.35)
+    np.testing.assert_array_equal(got, ref)
+    assert 0 < ref.sum() < n

@@ -10,10 +10,16 @@ module imports numba (0.3-0.5 s), so it is imported only when a pull-off is comp
   the coarse means made of them (:mod:`.blocks`).
 * :func:`free_baseline` -- the free part and its robust line (:mod:`.baseline`): the last rise,
   the robust (Huber) line from Tukey's resistant start, the trimmed recovery, the far half's line.
+* :func:`tail_variance`, :func:`level_only` -- the white noise from the far end's blocks and the
+  free part's level alone where its slope cannot be carried to the pull-off (:mod:`.baseline`).
 * :func:`window_level` -- the deepest level at full resolution (:mod:`.levels`, sections 2-5): the
   window detrended by the free baseline, the ringing test and the window's noise, the running
   mean and the bottom region, the sharp jump ending it, and the local line / parabola / hinge fit.
-* :func:`line_at` -- the end of a short least-squares line (the contact tests).
+* :func:`saturated` -- the detector rails at the bottom (its run counted by :func:`window_level`
+  while the window is in cache) and at the start of contact, against the export's quantisation
+  (:mod:`.flags`).
+* :func:`single_rise` -- the curves whose coarse blocks show one rise at most (:mod:`.events`).
+* :func:`contact` -- repulsive contact at the retract's start or the approach's end (:mod:`.flags`).
 
 ``error_model="numpy"``: a division by zero gives inf or NaN, as in the NumPy steps, where the
 result is then masked. ``nogil``: the chunks of a force map run on threads
@@ -37,6 +43,8 @@ from numba import njit
 from .settings import (
     BELOW_DATA_SIGMA,
     BOTTOM_FRACTION,
+    CONTACT_FRACTION,
+    CONTACT_SIGMA,
     CURVATURE_SIGMA,
     FAR_HALF_SIGMA,
     FINE,
@@ -45,8 +53,12 @@ from .settings import (
     HUBER_C,
     JUMP_FRACTION,
     JUMP_SIGMA,
+    LEVER_SPANS,
+    LF_EXTRAPOLATION,
     LOCAL_NOISE,
     MIN_FREE_BLOCKS,
+    RAIL_QUANTISATION,
+    RAIL_RUN,
     SEED_BLOCKS,
     SMOOTH_NOISE,
     WELL_MODEL,
@@ -54,7 +66,8 @@ from .settings import (
     WINDOW_BLOCKS,
 )
 
-__all__ = ["block_means", "window_level", "WINDOW_RESULTS"]
+__all__ = ["block_means", "window_level", "WINDOW_RESULTS", "saturated", "contact", "tail_variance",
+           "level_only", "single_rise"]
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 _SQRT6, _SQRT_2_PI = math.sqrt(6.0), math.sqrt(2.0 / math.pi)  # mean |N(0, 6)| = sqrt(6) sqrt(2/pi)
@@ -110,22 +123,24 @@ def block_means(yr, zr, bf, nf):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
-def deepest_block(fr, k_free, nf):  # pragma: no cover - compiled
-    """Per curve, the fine block lowest below the baseline (``fr``: the fine-block means less the
-    baseline) among those before the free part (and its first fine block), the whole retract where
-    no part is attached (``k_free`` 0): (kf, its depth below the baseline)."""
-    n = fr.shape[0]
+def deepest_block(fmean, fz, y0, slope, x0, k_free, nf):  # pragma: no cover - compiled
+    """Per curve, the fine block lowest below the baseline ``y0 + slope (z - x0)`` (the fine-block
+    means less the baseline, computed here as :func:`below_line` does, not stored) among those
+    before the free part (and its first fine block), the whole retract where no part is attached
+    (``k_free`` 0): (kf, its depth below the baseline)."""
+    n = fmean.shape[0]
     kf = np.zeros(n, dtype=np.int64)
     depth = np.empty(n)
     for i in range(n):
         lim = FINE * k_free[i] + 1 if k_free[i] > 0 else nf
-        best, at = np.inf, 0
+        a, s, c = y0[i], slope[i], x0[i]
+        best, at, v_at = np.inf, 0, fmean[i, 0] - (a + s * (fz[i, 0] - c))
         for j in range(min(lim, nf)):
-            v = fr[i, j]
+            v = fmean[i, j] - (a + s * (fz[i, j] - c))
             if np.isfinite(v) and v < best:
-                best, at = v, j
+                best, at, v_at = v, j, v
         kf[i] = at
-        depth[i] = -fr[i, at]
+        depth[i] = -v_at
     return kf, depth
 
 
@@ -240,14 +255,14 @@ def _bottom_region(c, cn, ok, width, hw, sigma, s):  # pragma: no cover - compil
     """The running mean of ``2 hw + 1`` samples (``s``, +inf where invalid) and the run around its
     minimum within ``BOTTOM_FRACTION`` of its depth (or two of its sigmas): (first, last, depth)."""
     h = min(hw, (width - 1) // 2)
-    i0 = 0
+    i0, low = 0, np.inf
     for j in range(width):
         lo, hi = max(j - h, 0), min(j + h + 1, width)
         k = cn[hi] - cn[lo]
-        s[j] = (c[hi] - c[lo]) / k if (k > 0 and ok[j]) else np.inf
-        if s[j] < s[i0]:
-            i0 = j
-    low = s[i0]
+        v = (c[hi] - c[lo]) / k if (k > 0 and ok[j]) else np.inf
+        s[j] = v
+        if v < low or j == 0:  # the first least (a register, not a reload of s[i0])
+            i0, low = j, v
     depth = -low
     thr = low + max(BOTTOM_FRACTION * max(depth, 0.0), 2 * sigma / math.sqrt(2 * hw + 1))
     first, last = 0, width - 1
@@ -467,7 +482,7 @@ def _local_fit(yd, ok, width, first, last, sharp, sigma_w, sm):  # pragma: no co
 
 # --------------------------------------------------------------------------------- the level (1-5)
 #: The per-curve outputs of :func:`window_level`, in the order of its result array's columns.
-WINDOW_RESULTS = ("depth", "z", "var", "sharp", "z_jump", "noise")
+WINDOW_RESULTS = ("depth", "z", "var", "sharp", "z_jump", "noise", "rail_run")
 
 
 @njit(**_JIT)
@@ -493,15 +508,16 @@ def window_level(yr, zr, kend, b, bf, kf, y0, slope, x0, sigma, var_w, var_lf, d
 
     Returns
     -------
-    out, y, ok
-        ``out`` N x 6, the columns of :data:`WINDOW_RESULTS` (``sharp`` as 0/1); the window's raw
-        samples and their validity (N x width, for the saturation test).
+    out
+        N x 7, the columns of :data:`WINDOW_RESULTS` (``sharp`` as 0/1; ``rail_run`` the longest run
+        of valid samples equal to the window's least, 0 where fewer than ``RAIL_RUN`` are: the
+        bottom's rail for :func:`saturated`).
     """
     n = yr.shape[0]
     width = WINDOW_BLOCKS * b
-    out = np.empty((n, 6))
-    ys = np.empty((n, width))
-    oks = np.empty((n, width), dtype=np.bool_)
+    out = np.empty((n, 7))
+    ys = np.empty(width)
+    ok = np.empty(width, dtype=np.bool_)
     yd = np.empty(width)
     c = np.empty(width + 1)
     cn = np.empty(width + 1)
@@ -511,8 +527,7 @@ def window_level(yr, zr, kend, b, bf, kf, y0, slope, x0, sigma, var_w, var_lf, d
     for i in range(n):
         w0 = kf[i] * bf + bf // 2 - int(WINDOW_ANCHOR * width)
         z0, dzw = _window(yr, zr, i, w0, width, (kend[i] + 1) * b - 1, y0[i], slope[i], x0[i],
-                          ys[i], oks[i], yd, c, cn)
-        ok = oks[i]
+                          ys, ok, yd, c, cn)
         # the noise at the bottom: the window's own where it is LOCAL_NOISE times the free part's
         sig, sig_w = sigma[i], math.sqrt(var_w[i])
         if not _ringing_mean(yd, width) < LOCAL_NOISE * sigma[i] * _SQRT6 * _SQRT_2_PI:
@@ -550,7 +565,8 @@ def window_level(yr, zr, kend, b, bf, kf, y0, slope, x0, sigma, var_w, var_lf, d
         out[i, 3] = 1.0 if sharp else 0.0
         out[i, 4] = z0 + (last + 0.5) * dzw if sharp else np.nan
         out[i, 5] = sig
-    return out, ys, oks
+        out[i, 6] = _rail_run(ys, ok, width, True)
+    return out
 
 
 # --------------------------------------------------------------------- the free baseline (4)
@@ -583,7 +599,7 @@ def _fmax(a, b):  # pragma: no cover - compiled
 @njit(**_JIT)
 def _masked_median(a, mask, buf):  # pragma: no cover - compiled
     """Median of ``a`` over ``mask`` (NaN if empty), ordered as a row of the masked values among
-    +inf pads for the others (NaN last), as :func:`afmpipe.pulloff.rows.masked_median` does: the
+    +inf pads for the others (NaN last), as a sorted row of them would give (NumPy's sort): the
     mean of the middle two of the masked count."""
     nb = a.shape[0]
     cnt = 0
@@ -914,35 +930,6 @@ def free_baseline(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma,
 
 # ------------------------------------------------------------------------------------------- rows
 @njit(**_JIT)
-def line_at(vals, ok, at):  # pragma: no cover - compiled
-    """Per row, the value at column ``at`` of the least-squares line through the valid samples
-    against the column index: a weighted sum of the samples,
-    the weights ``1/n + (u - u0)(at - u0) / Sxx`` of the row's own design; NaN for no sample."""
-    n, m = vals.shape
-    out = np.empty(n)
-    half = 0.5 * (m - 1)
-    for i in range(n):
-        cnt = su = 0.0
-        for j in range(m):
-            if ok[i, j]:
-                cnt += 1.0
-                su += j - half
-        u0 = su / cnt
-        sxx = 0.0
-        for j in range(m):
-            if ok[i, j]:
-                du = (j - half) - u0
-                sxx += du * du
-        lever = ((at[i] - half) - u0) / sxx if sxx > 0 else 0.0
-        acc = 0.0
-        for j in range(m):
-            if ok[i, j]:
-                acc += (1.0 / cnt + ((j - half) - u0) * lever) * vals[i, j]
-        out[i] = acc if cnt > 0 else np.nan
-    return out
-
-
-@njit(**_JIT)
 def below_line(y, x, y0, slope, x0):  # pragma: no cover - compiled
     """Per row, ``y - (y0 + slope (x - x0))``: the samples (or block means) less a straight line per
     row, in one pass (no chunk-wide temporaries)."""
@@ -953,18 +940,6 @@ def below_line(y, x, y0, slope, x0):  # pragma: no cover - compiled
         for j in range(m):
             out[i, j] = y[i, j] - (a + s * (x[i, j] - c))
     return out
-
-
-@njit(**_JIT)
-def masked_median_rows(a, mask):  # pragma: no cover - compiled
-    """Row medians of ``a`` over ``mask`` (:func:`_masked_median` per row)."""
-    n, m = a.shape
-    out = np.empty(n)
-    buf = np.empty(m)
-    for i in range(n):
-        out[i] = _masked_median(a[i], mask[i], buf)
-    return out
-
 
 
 @njit(**_JIT)
@@ -1023,4 +998,240 @@ def approach_means(y, z, first, n_app, width, m, m_max):  # pragma: no cover - c
             tok[j] = inside and j < m[i] and np.isfinite(ty[j]) and np.isfinite(tz[j])
         out[i, 4] = _line_end(ty, tok, m_max, m[i] - 1.0, half)
         out[i, 5] = _line_end(tz, tok, m_max, m[i] - 1.0, half)
+    return out
+
+
+# ------------------------------------------------------------------------------ saturation (7)
+@njit(**_JIT)
+def _rail_run(y, ok, m, lowest):  # pragma: no cover - compiled
+    """The longest run of valid ``y[:m]`` equal to their least (``lowest``) or greatest; 0 where fewer
+    than ``RAIL_RUN`` samples equal it (no rail to look at closely). One pass finds the extreme and
+    counts its samples (the greatest as the least of -y: negation is exact); only a row with enough
+    of them is passed over again for the run."""
+    sign = 1.0 if lowest else -1.0
+    ext, count = np.inf, 0
+    for j in range(m):
+        if ok[j]:
+            v = sign * y[j]
+            if v < ext:
+                ext, count = v, 1
+            elif v == ext:
+                count += 1
+    if count < RAIL_RUN:
+        return 0.0
+    run = best = 0
+    for j in range(m):
+        if ok[j] and sign * y[j] == ext:
+            run += 1
+            best = max(best, run)
+        else:
+            run = 0
+    return float(best)
+
+
+@njit(**_JIT)
+def _equal_run(yr, i, start, width, lr):  # pragma: no cover - compiled
+    """The longest run of equal neighbours among row ``i``'s valid samples in [start, start + width)
+    (pairs of consecutive columns both inside the row and finite): the export's quantisation."""
+    run = best = 0
+    for j in range(width - 1):
+        a, b = start + j, start + j + 1
+        inside = (0 <= a) and (b < lr)
+        if inside and np.isfinite(yr[i, a]) and np.isfinite(yr[i, b]) and yr[i, a] == yr[i, b]:
+            run += 1
+            if run > best:
+                best = run
+        else:
+            run = 0
+    return best
+
+
+@njit(**_JIT)
+def saturated(yr, kend, b, rail_bottom):  # pragma: no cover - compiled
+    """Per curve, a detector rail (:func:`afmpipe.pulloff.flags.saturated`): the bottom's run
+    ``rail_bottom`` (from :func:`window_level`) or the run of samples equal to the greatest of the
+    retract's first two blocks, at least ``RAIL_RUN`` long and ``RAIL_QUANTISATION`` times the
+    longest run of equal neighbours in the last two blocks (plus one)."""
+    n, lr = yr.shape
+    m = min(2 * b, lr)
+    out = np.zeros(n, dtype=np.bool_)
+    head = np.empty(m)
+    ok = np.empty(m, dtype=np.bool_)
+    for i in range(n):
+        for j in range(m):
+            head[j] = yr[i, j]
+            ok[j] = np.isfinite(head[j])
+        run_top = _rail_run(head, ok, m, False)
+        if run_top == 0.0 and rail_bottom[i] == 0.0:
+            continue
+        same = _equal_run(yr, i, max(kend[i] - 1, 0) * b, 2 * b, lr)
+        need = max(RAIL_RUN, RAIL_QUANTISATION * (same + 1))
+        out[i] = rail_bottom[i] >= need or run_top >= need
+    return out
+
+
+# ---------------------------------------------------------------------------------- contact (7)
+@njit(**_JIT)
+def _contact_line(zmean0, bmean0, bvalid, span, depth, sig_b):  # pragma: no cover - compiled
+    """Whether the coarse blocks before ``span`` fall along a least-squares line (a contact line) over
+    at least three blocks, by ``2 CONTACT_SIGMA`` sigmas of the fall and by more than ``depth``."""
+    nb = zmean0.shape[0]
+    sw = swx = swy = 0.0
+    for k in range(nb):
+        w = 1.0 if (bvalid[k] and k < span) else 0.0
+        sw += w
+        swx += w * zmean0[k]
+        swy += w * bmean0[k]
+    x0 = swx / sw
+    y0 = swy / sw
+    sxx = swdx = swdxy = 0.0
+    for k in range(nb):
+        w = 1.0 if (bvalid[k] and k < span) else 0.0
+        wdx = w * (zmean0[k] - x0)
+        sxx += wdx * (zmean0[k] - x0)
+        swdx += wdx
+        swdxy += wdx * bmean0[k]
+    slope = (swdxy - y0 * swdx) / sxx
+    if not np.isfinite(slope):
+        slope = 0.0
+    dz = zmean0[min(span, nb - 1)] - zmean0[0]
+    fall = -slope * dz
+    sd = sig_b * abs(dz) / math.sqrt(sxx if sxx > 0 else np.inf)
+    return (span >= 3) and (fall > 2 * CONTACT_SIGMA * sd) and (fall > depth)
+
+
+@njit(**_JIT)
+def contact(yr, zr, m, fz, zmean0, bmean0, bvalid, b, line, end_force, end_baseline, m_app, var_w, var_lf,
+            kf, depth, level):  # pragma: no cover - compiled
+    """Repulsive contact per curve (:func:`afmpipe.pulloff.flags.contact`, whose docstring gives the
+    tests): the start of the retract (the line through its first ``m`` samples at the first) against
+    the free baseline at the deepest level and the approach's baseline; the approach's end
+    against its own baseline; a contact line down to the deepest level. ``line`` N x 7 as
+    :func:`free_baseline`'s. Returns (contact force, touched, touched by the approach alone)."""
+    n, lr = yr.shape
+    mm = 1
+    for i in range(n):
+        mm = max(mm, m[i])
+    half = 0.5 * (mm - 1)
+    force = np.empty(n)
+    touched = np.empty(n, dtype=np.bool_)
+    by_app = np.empty(n, dtype=np.bool_)
+    ty = np.empty(mm)
+    tok = np.empty(mm, dtype=np.bool_)
+    for i in range(n):
+        cnt = 0
+        for j in range(mm):
+            ty[j] = yr[i, j] if j < lr else 0.0
+            tok[j] = j < lr and j < m[i] and np.isfinite(ty[j]) and np.isfinite(zr[i, j])
+            cnt += 1 if tok[j] else 0
+        start = _line_end(ty, tok, mm, 0.0, half)
+        y0, slope, x0, sw, sxx, sigma = line[i, 0], line[i, 1], line[i, 2], line[i, 3], line[i, 4], line[i, 5]
+        z_ref = fz[i, kf[i]]  # the baseline where the level is (a noisy slope carried to the start
+        if not np.isfinite(z_ref):  # would move the reference by much)
+            z_ref = zmean0[i, 0]
+        above_ret = start - _fmax(y0 + slope * (z_ref - x0), end_baseline[i])
+        above_app = end_force[i] - end_baseline[i]
+        dep = depth[i] if np.isfinite(depth[i]) else 0.0
+        adhesion = _fmax(dep, level[i] if np.isfinite(level[i]) else 0.0)
+        least = CONTACT_FRACTION * max(adhesion, 0.0)
+        # the approach's far baseline is a line through two blocks carried to the end: twice as far
+        # from the middle block as from the far one (a variance of about 5 block variances)
+        var_app = 4 * var_w[i] / m_app[i] + var_lf[i] + 5 * (var_w[i] / b + var_lf[i])
+        app = above_app > _fmax(CONTACT_SIGMA * math.sqrt(var_app), least)
+        lever = (z_ref - x0) ** 2 / (sxx if sxx > 0 else np.inf)
+        var_ref = sigma**2 * (1.0 / _nanmax2(sw, 1e-300) + lever) + LF_EXTRAPOLATION * var_lf[i]
+        sd_start = math.sqrt(4 * var_w[i] / cnt + var_lf[i] + var_ref)
+        falls = (above_ret > _fmax(sd_start, least)) and _contact_line(
+            zmean0[i], bmean0[i], bvalid[i], kf[i] // FINE, depth[i], math.sqrt(var_w[i] / b + var_lf[i]))
+        touched[i] = app or (above_ret > _fmax(CONTACT_SIGMA * sd_start, least)) or falls
+        by_app[i] = app
+        force[i] = _fmax(above_ret, above_app)
+    return force, touched, by_app
+
+
+# ------------------------------------------------------------------------------------ noise (4)
+@njit(**_JIT)
+def tail_variance(yr, kend, b, n_tail):  # pragma: no cover - compiled
+    """Per curve, the variance of the valid samples within each of the last ``n_tail`` coarse blocks
+    (N x n_tail; raw moments about each block's first valid sample, so an offset does not cancel;
+    NaN for fewer than two samples), and the white noise of one sample from the quieter block (the
+    least finite, non-negative variance; NaN for none), as :func:`afmpipe.pulloff.baseline.noise`
+    needs them."""
+    n, lr = yr.shape
+    var = np.empty((n, n_tail))
+    quiet = np.empty(n)
+    for i in range(n):
+        least = np.inf
+        start = max(kend[i] - (n_tail - 1), 0) * b
+        for q in range(n_tail):
+            first = np.nan
+            s = ss = 0.0
+            cnt = 0
+            for k in range(b):
+                col = start + q * b + k
+                if col < lr and np.isfinite(yr[i, col]):
+                    if cnt == 0:
+                        first = yr[i, col]
+                    d = yr[i, col] - first
+                    s += d
+                    ss += d * d
+                    cnt += 1
+            v = (ss - s * s / cnt) / (cnt - 1)
+            var[i, q] = v
+            if np.isfinite(v) and v >= 0 and v < least:
+                least = v
+        quiet[i] = math.sqrt(least) if np.isfinite(least) else np.nan
+    return var, quiet
+
+
+@njit(**_JIT)
+def level_only(lines, zmean0, bmean0, bvalid, kend, k_free, z_to):  # pragma: no cover - compiled
+    """The free part's median block level without a slope (:func:`afmpipe.pulloff.baseline.level_only`)
+    where the part is too short for its slope to be carried to ``z_to``: farther than
+    ``LEVER_SPANS`` times its length (plus a block) from its centre. ``lines`` N x 7 as
+    :func:`free_baseline`'s; returns (the lines, where the level alone was taken)."""
+    n, nb = bmean0.shape
+    out = lines.copy()
+    short = np.zeros(n, dtype=np.bool_)
+    buf = np.empty(nb)
+    mask = np.empty(nb, dtype=np.bool_)
+    for i in range(n):
+        span = zmean0[i, kend[i]] - zmean0[i, min(k_free[i], kend[i])]
+        reach = abs(lines[i, 2] - z_to[i])
+        if not reach > LEVER_SPANS * (abs(span) + abs(zmean0[i, 1] - zmean0[i, 0])):
+            continue
+        for k in range(nb):
+            mask[k] = bvalid[i, k] and k >= k_free[i]
+        level = _masked_median(bmean0[i], mask, buf)
+        short[i] = True
+        out[i, 0] = level if np.isfinite(level) else lines[i, 0]
+        out[i, 1] = 0.0
+        out[i, 4] = np.inf
+    return out, short
+
+
+# ----------------------------------------------------------------------------------- events (6)
+@njit(**_JIT)
+def single_rise(br, k_free, thr, share):  # pragma: no cover - compiled
+    """Per curve, whether its coarse blocks less the baseline (``br``) show at most one rise that could
+    be an event (:func:`afmpipe.pulloff.events._single`): a lag-2 rise or a second difference of
+    ``share`` x ``thr``, from a block below the baseline by as much, before two blocks into the free
+    part, in one run of at most three blocks."""
+    n, nb = br.shape
+    out = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        low = share * thr[i]
+        lim = k_free[i] + 2 if k_free[i] > 0 else nb
+        runs = total = 0
+        prev = False
+        for k in range(1, nb - 1):
+            lag2 = br[i, k + 1] - br[i, k - 1]
+            bend = br[i, k + 1] - 2 * br[i, k] + br[i, k - 1]
+            cand = ((lag2 > low) or (bend > low)) and (br[i, k - 1] < -low) and k < lim
+            if cand:
+                total += 1
+                if not prev:
+                    runs += 1
+            prev = cand
+        out[i] = runs <= 1 and total <= 3
     return out

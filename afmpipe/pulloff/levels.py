@@ -37,32 +37,20 @@ import numpy as np
 from .baseline import Line
 from .blocks import Blocks
 
-__all__ = ["Window", "Level", "deepest_block", "deepest_level"]
+__all__ = ["Level", "deepest_block", "deepest_level"]
 
 
-def deepest_block(blk: Blocks, fr: np.ndarray, k_free: np.ndarray):
-    """The fine block lowest below the baseline among those before the free part (and its first fine
-    block, which may hold the final jump); the whole retract where no part is attached.
+def deepest_block(blk: Blocks, line: Line, k_free: np.ndarray):
+    """The fine block lowest below the baseline ``line`` among those before the free part (and its
+    first fine block, which may hold the final jump); the whole retract where no part is attached.
 
     Returns (kf, its depth below the baseline).
     """
     from ._kernels import deepest_block as compiled
 
-    return compiled(fr, np.ascontiguousarray(k_free, dtype=np.int64), blk.nf)
-
-
-class Window(NamedTuple):
-    """The full-resolution window at the bottom (``WINDOW_BLOCKS`` coarse blocks with the deepest
-    fine block at ``WINDOW_ANCHOR`` of it): its raw samples (N x width; outside the retract the
-    nearest sample) and their validity."""
-
-    y: np.ndarray
-    ok: np.ndarray
-    all_ok: bool
-
-    @property
-    def width(self) -> int:
-        return self.y.shape[1]
+    f = np.ascontiguousarray
+    return compiled(blk.fmean, blk.fz, f(line.y0, dtype=float), f(line.slope, dtype=float),
+                    f(line.x0, dtype=float), f(k_free, dtype=np.int64), blk.nf)
 
 
 class Level(NamedTuple):
@@ -76,19 +64,18 @@ class Level(NamedTuple):
     kf: np.ndarray  # the deepest fine block
     block_depth: np.ndarray  # its depth below the baseline (the same for either method)
     noise: np.ndarray  # the noise sigma at the bottom: the free part's, or the window's if larger
-    window: Window
+    rail_run: np.ndarray  # the longest run of the window's samples at its least (0: under RAIL_RUN)
 
 
 
-def deepest_level(blk: Blocks, line: Line, fr: np.ndarray, k_free: np.ndarray, sigma: np.ndarray,
+def deepest_level(blk: Blocks, line: Line, k_free: np.ndarray, sigma: np.ndarray,
                   var_w: np.ndarray, var_lf: np.ndarray, method: str) -> Level:
     """The deepest attached level of each curve of a chunk (the sections of the module docstring).
 
     Parameters
     ----------
-    blk, line, fr, k_free
-        The chunk's blocks, its free baseline, the fine-block means less the baseline, and the first
-        free coarse block of each curve.
+    blk, line, k_free
+        The chunk's blocks, its free baseline and the first free coarse block of each curve.
     sigma, var_w, var_lf
         The noise sigma and its white and low-frequency variances (the latter does not average out
         over the region).
@@ -97,11 +84,11 @@ def deepest_level(blk: Blocks, line: Line, fr: np.ndarray, k_free: np.ndarray, s
     """
     from ._kernels import window_level
 
-    kf, depth0 = deepest_block(blk, fr, k_free)
+    kf, depth0 = deepest_block(blk, line, k_free)
     f = np.ascontiguousarray
-    out, y, ok = window_level(blk.yr, blk.zr, f(blk.kend, dtype=np.int64), blk.b, blk.bf,
+    out = window_level(blk.yr, blk.zr, f(blk.kend, dtype=np.int64), blk.b, blk.bf,
                               f(kf, dtype=np.int64), f(line.y0, dtype=float), f(line.slope, dtype=float),
                               f(line.x0, dtype=float), f(sigma, dtype=float), f(var_w, dtype=float),
                               f(var_lf, dtype=float), f(depth0, dtype=float), method == "fit")
-    depth, z, var, sharp, z_jump, noise = out.T
-    return Level(depth, z, var, sharp.astype(bool), z_jump, kf, depth0, noise, Window(y, ok, bool(ok.all())))
+    depth, z, var, sharp, z_jump, noise, rail_run = out.T
+    return Level(depth, z, var, sharp.astype(bool), z_jump, kf, depth0, noise, np.ascontiguousarray(rail_run))
