@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 import re
 import warnings
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -160,12 +161,23 @@ def test_wells_dips_and_exports(kind, bound):
     """A smooth well, one that recovers slowly, a quantised export and a dip narrower than a block
     (25 samples of a 5000-sample retract) at S/N 100."""
     m = 5000 if kind == "narrow_dip" else 1024
-    sc = _kind(kind, 200, 100, seed=hash(kind) % 997, m=m)
+    sc = _kind(kind, 200, 100, seed=zlib.crc32(kind.encode()) % 997, m=m)  # str hash() varies per run
     res = pulloff_arrays(sc.force, sc.piezo_height)
     assert np.isfinite(res["f_crit"]).all()
     assert np.median(_rel(res, sc)) < bound, (kind, np.median(_rel(res, sc)))
     assert _flag_rate(res, "saturated") == 0.0  # a quantised minimum is not a rail
     assert _flag_rate(res, "multiple_events") <= 0.02
+
+
+def test_quantised_exports_are_rarely_taken_for_a_rail():
+    """Across seeds, a quantised export (S/N 100) is flagged ``saturated`` at a rate of at most 1 in
+    2000 curves: a well's flat bottom sits on one quantum for as long as the free part's longest run
+    now and then (3 curves in 24 000 were seen: a known false-positive rate, not zero)."""
+    flagged = 0
+    for seed in range(20):
+        sc = _kind("quantised", 200, 100, seed=seed, m=1024)
+        flagged += int(((pulloff_arrays(sc.force, sc.piezo_height)["quality"] & F["saturated"]) > 0).sum())
+    assert flagged <= 2, flagged
 
 
 def _last_fall(y: np.ndarray) -> np.ndarray:
