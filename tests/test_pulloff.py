@@ -92,7 +92,7 @@ def _flag_rate(res, name):
      ("no_free", "no_free_baseline")],
 )
 def test_each_flag_is_raised_on_its_defect(kind, flag):
-    sc = _curves(300, 50, kind=kind, seed=hash(kind) % 1000)
+    sc = _curves(300, 50, kind=kind, seed=zlib.crc32(kind.encode()) % 1000)
     res = pulloff_arrays(sc.force, sc.piezo_height)
     assert _flag_rate(res, flag) >= 0.9, (kind, _flag_rate(res, flag))
     if flag in ("not_detached", "no_free_baseline"):
