@@ -113,10 +113,10 @@ def _dense(x, y_old, h, Q, out):
 
 
 @numba.njit(cache=True)
-def _value(x, k, y_old, h, Q, P, regime, ytmp, g):
+def _value(x, k, y_old, h, Q, P, C, regime, ytmp, g):
     """Event ``k`` at fraction ``x`` of the step (``k = -1``: all of them into ``g``)."""
     _dense(x, y_old, h, Q, ytmp)
-    kn.events_point(ytmp[0], ytmp[1], P, regime, g)
+    kn.events_point(ytmp[0], ytmp[1], P, C, regime, g)
     return g[k] if k >= 0 else 0.0
 
 
@@ -126,7 +126,7 @@ def _sgn(x):
 
 
 @numba.njit(cache=True)
-def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, regime, ytmp, g):
+def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, C, regime, ytmp, g):
     x = a if fa == 0.0 else b
     if not (fa * fb < 0.0 and np.isfinite(fa) and np.isfinite(fb)):
         return x
@@ -136,7 +136,7 @@ def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, regime, ytmp, g):
         xr = (a * fb - b * fa) / (den if den != 0.0 else 1.0)
         if not (xr > a and xr < b) or den == 0.0:
             xr = 0.5 * (a + b)
-        fx = _value(xr, k, y_old, h, Q, P, regime, ytmp, g)
+        fx = _value(xr, k, y_old, h, Q, P, C, regime, ytmp, g)
         x = xr
         left = _sgn(fx) == _sgn(fa)
         if left and side == 1:
@@ -154,11 +154,11 @@ def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, regime, ytmp, g):
 
 
 @numba.njit(cache=True)
-def _extremum(k, d, y_old, h, Q, P, regime, ytmp, g):
+def _extremum(k, d, y_old, h, Q, P, C, regime, ytmp, g):
     a, b = 0.0, 1.0
     c, e = b - _INV_PHI * (b - a), a + _INV_PHI * (b - a)
-    fc = d * _value(c, k, y_old, h, Q, P, regime, ytmp, g)
-    fe = d * _value(e, k, y_old, h, Q, P, regime, ytmp, g)
+    fc = d * _value(c, k, y_old, h, Q, P, C, regime, ytmp, g)
+    fe = d * _value(e, k, y_old, h, Q, P, C, regime, ytmp, g)
     x_hit = c if fc >= fe else e
     top = fc if fc >= fe else fe
     hit = (top >= 0.0) and np.isfinite(fc) and np.isfinite(fe)
@@ -173,7 +173,7 @@ def _extremum(k, d, y_old, h, Q, P, regime, ytmp, g):
                 a, c, fc = c, e, fe
                 e = a + _INV_PHI * (b - a)
                 new_x = e
-            f_new = d * _value(new_x, k, y_old, h, Q, P, regime, ytmp, g)
+            f_new = d * _value(new_x, k, y_old, h, Q, P, C, regime, ytmp, g)
             if left:
                 fc = f_new
             else:
@@ -181,11 +181,11 @@ def _extremum(k, d, y_old, h, Q, P, regime, ytmp, g):
             if f_new >= 0.0:
                 x_hit, hit = new_x, True
                 break
-    return x_hit, _value(x_hit, k, y_old, h, Q, P, regime, ytmp, g), hit
+    return x_hit, _value(x_hit, k, y_old, h, Q, P, C, regime, ytmp, g), hit
 
 
 @numba.njit(cache=True)
-def _locate(k, top, g_start, g_top, d, armed, x_min, y_old, h, Q, P, regime, ytmp, g):
+def _locate(k, top, g_start, g_top, d, armed, x_min, y_old, h, Q, P, C, regime, ytmp, g):
     lo, hi, g_lo, g_hi = 0.0, top, g_start, g_top
     bracket = armed
     if not armed:  # the arming scan: x = top 2^-i until the value is on the arming side
@@ -196,19 +196,19 @@ def _locate(k, top, g_start, g_top, d, armed, x_min, y_old, h, Q, P, regime, ytm
             x = 0.5 * x
             if not (x >= x_min):
                 break
-            gx = _value(x, k, y_old, h, Q, P, regime, ytmp, g)
+            gx = _value(x, k, y_old, h, Q, P, C, regime, ytmp, g)
             if _armed_side(gx, d):
                 lo, g_lo, found = x, gx, True
                 break
             hi, g_hi = x, gx
         bracket = found  # not found: the event holds at the step's start
     if bracket:
-        return _illinois(k, lo, hi, g_lo, g_hi, x_min, y_old, h, Q, P, regime, ytmp, g)
+        return _illinois(k, lo, hi, g_lo, g_hi, x_min, y_old, h, Q, P, C, regime, ytmp, g)
     return 0.0
 
 
 @numba.njit(cache=True)
-def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P, regime, ytmp, g, on):
+def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P, C, regime, ytmp, g, on):
     """:func:`impact.events.first_event` for one impact (the events ``on``): ``(x, k)`` or ``(inf, -1)``."""
     best_x, best_k = np.inf, -1
     for k in range(_N_EV):
@@ -218,22 +218,23 @@ def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P,
         turn = _turning(d_old[k], d_new[k], dirs[k]) and armed[k] and not cand
         top, g_top, go = 1.0, g_new[k], cand
         if turn:  # a pair of roots around an extremum inside the step: bracket up to the extremum
-            x_ext, g_ext, hit = _extremum(k, dirs[k], y_old, h, Q, P, regime, ytmp, g)
+            x_ext, g_ext, hit = _extremum(k, dirs[k], y_old, h, Q, P, C, regime, ytmp, g)
             if hit:
                 go, top, g_top = True, x_ext, g_ext
         if go:
-            xk = _locate(k, top, g_old[k], g_top, dirs[k], armed[k], x_min, y_old, h, Q, P, regime, ytmp, g)
+            xk = _locate(k, top, g_old[k], g_top, dirs[k], armed[k], x_min, y_old, h, Q, P, C, regime, ytmp,
+                         g)
             if xk < best_x:
                 best_x, best_k = xk, k
     if best_k >= 0 and best_x > 0.0:  # re-check every event at the earliest one
         g_at = np.empty(_N_EV)
         for _ in range(_N_EV):
-            _value(best_x, -1, y_old, h, Q, P, regime, ytmp, g_at)
+            _value(best_x, -1, y_old, h, Q, P, C, regime, ytmp, g_at)
             changed = False
             for k in range(_N_EV):
                 if on[k] and k != best_k and _candidate(g_old[k], g_at[k], dirs[k], armed[k]):
                     xk = _locate(k, best_x, g_old[k], g_at[k], dirs[k], armed[k], x_min, y_old, h, Q, P,
-                                 regime, ytmp, g)  # fmt: skip
+                                 C, regime, ytmp, g)  # fmt: skip
                     if xk < best_x:
                         best_x, best_k, changed = xk, k, True
             if not changed or not best_x > 0.0:
@@ -261,7 +262,7 @@ def _finite(x):
 
 
 @numba.njit(cache=True)
-def _initial_step(t0, y0, f0, P, regime, t_bound, rtol, atol, tmp, f1):
+def _initial_step(t0, y0, f0, P, C, regime, t_bound, rtol, atol, tmp, f1):
     """scipy's ``select_initial_step`` (Hairer, Norsett & Wanner II.4)."""
     n = y0.shape[0]
     interval = max(t_bound - t0, 0.0)
@@ -273,7 +274,7 @@ def _initial_step(t0, y0, f0, P, regime, t_bound, rtol, atol, tmp, f1):
     h0 = min(h0, interval)
     for i in range(n):
         tmp[i] = y0[i] + h0 * f0[i]
-    kn.rhs_point(tmp[0], tmp[1], P, regime, f1)
+    kn.rhs_point(tmp[0], tmp[1], P, C, regime, f1)
     for i in range(n):
         tmp[i] = f1[i] - f0[i]
     d2 = _rms_scaled(tmp, scale) / max(h0, TINY)
@@ -285,12 +286,12 @@ def _initial_step(t0, y0, f0, P, regime, t_bound, rtol, atol, tmp, f1):
 
 
 @numba.njit(cache=True)
-def _ev_slopes(y_end, back, f_end, P, regime, g_end, tmp, g_back, d):
+def _ev_slopes(y_end, back, f_end, P, C, regime, g_end, tmp, g_back, d):
     """The events' slopes at a point, per unit fraction of the step (:func:`impact.events.slopes`):
     ``(g(y_end) - g(y_end - back f_end)) / SLOPE_STEP`` (``back < 0``: ahead of the point)."""
     for i in range(y_end.shape[0]):
         tmp[i] = y_end[i] - back * f_end[i]
-    kn.events_point(tmp[0], tmp[1], P, regime, g_back)
+    kn.events_point(tmp[0], tmp[1], P, C, regime, g_back)
     for k in range(_N_EV):
         d[k] = (g_end[k] - g_back[k]) / SLOPE_STEP
 
@@ -304,6 +305,8 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
     it has room, their number to ``hist_n[0]``; only the events ``on`` (booleans) can fire."""
     n = y0.shape[0]
     dirs = kn.DIRECTIONS[0] if P[kn.P_STAGE] == 1.0 else kn.DIRECTIONS[1]
+    C = np.empty(kn.N_C)
+    kn.derive(P, C)  # the stage's constants, once
     K = np.empty((_NS + 1, n))
     y = y0.copy()
     y_new = np.empty(n)
@@ -316,17 +319,17 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
     Q = np.empty((n, 4))
     t = t0
     y_out[:] = y0
-    kn.rhs_point(y[0], y[1], P, regime, K[0])
+    kn.rhs_point(y[0], y[1], P, C, regime, K[0])
     nfev = 1
     if not _finite(K[0]):
         info[0], info[1], info[2] = t0, y0[0], y0[1]
         return t0, -3, nfev, 0, _KIND_NONFINITE
-    kn.events_point(y[0], y[1], P, regime, g_old)
+    kn.events_point(y[0], y[1], P, C, regime, g_old)
     for k in range(_N_EV):
         armed[k] = _armed_side(g_old[k], dirs[k])
-    h_abs = _initial_step(t0, y, K[0], P, regime, t_bound, rtol, atol, tmp, K[1])
+    h_abs = _initial_step(t0, y, K[0], P, C, regime, t_bound, rtol, atol, tmp, K[1])
     nfev += 1
-    _ev_slopes(y, -SLOPE_STEP * h_abs, K[0], P, regime, g_old, tmp, g_new, d_old)
+    _ev_slopes(y, -SLOPE_STEP * h_abs, K[0], P, C, regime, g_old, tmp, g_new, d_old)
     for k in range(_N_EV):  # the slope at the start looks ahead: (g(y + tau f) - g(y)) / SLOPE_STEP
         d_old[k] = -d_old[k]
     rejected = False
@@ -352,7 +355,7 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
                 for q in range(s):
                     acc_ += _A[s, q] * K[q, i]
                 tmp[i] = y[i] + h * acc_
-            kn.rhs_point(tmp[0], tmp[1], P, regime, K[s])
+            kn.rhs_point(tmp[0], tmp[1], P, C, regime, K[s])
             if not _finite(K[s]):
                 info[0], info[1], info[2] = t + _C[s] * h, tmp[0], tmp[1]
                 return t, -3, nfev + _NS, steps, _KIND_NONFINITE
@@ -361,7 +364,7 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
             for q in range(_NS):
                 acc_ += _B[q] * K[q, i]
             y_new[i] = y[i] + h * acc_
-        kn.rhs_point(y_new[0], y_new[1], P, regime, K[_NS])
+        kn.rhs_point(y_new[0], y_new[1], P, C, regime, K[_NS])
         nfev += _NS
         if not _finite(K[_NS]):
             info[0], info[1], info[2] = t + h, y_new[0], y_new[1]
@@ -385,8 +388,8 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
             rejected = True
             continue
         # accepted: events at the step's end and their slopes
-        kn.events_point(y_new[0], y_new[1], P, regime, g_new)
-        _ev_slopes(y_new, SLOPE_STEP * h, K[_NS], P, regime, g_new, tmp, g_tmp, d_new)
+        kn.events_point(y_new[0], y_new[1], P, C, regime, g_new)
+        _ev_slopes(y_new, SLOPE_STEP * h, K[_NS], P, C, regime, g_new, tmp, g_tmp, d_new)
         steps += 1
         search = False
         for k in range(_N_EV):
@@ -401,7 +404,7 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
                         s_ += K[q, i] * _P[q, c]
                     Q[i, c] = s_
             x_min = 4.0 * _EPS * (abs(t) + abs(h)) / abs(h) + 4.0 * _EPS
-            x, k_ev = _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y, h, Q, P, regime, tmp,
+            x, k_ev = _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y, h, Q, P, C, regime, tmp,
                                    g_tmp, on)  # fmt: skip
             if k_ev >= 0:
                 _dense(x, y, h, Q, y_out)
@@ -427,23 +430,34 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
             return t, -1, nfev, steps, _KIND_NONE
 
 
+#: The impacts of a batch are dealt to this many interleaved strands (strand ``c`` solves the impacts
+#: ``c, c + n_strands, ...``), split over the threads by ``prange``: a grid's neighbouring impacts cost
+#: alike, so interleaving balances the threads where contiguous halves did not.
+N_STRANDS = 256
+
+
 @numba.njit(cache=True, parallel=True)
 def solve_columns(t0, Y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, t_out, Y_out, status, nfev,
                   nsteps, kind, info, on):  # fmt: skip
     """:func:`_solve_one` for every impact (row ``j`` of ``P`` ``(n, N_PAR)``, column ``j`` of ``Y0``),
-    in parallel (``prange``). Outputs are filled per impact."""
-    n = Y0.shape[1]
-    for j in prange(n):
-        y_out = np.empty(Y0.shape[0])
+    in parallel (``prange`` over :data:`N_STRANDS` interleaved strands, buffers allocated once per
+    strand). Outputs are filled per impact."""
+    n, m = Y0.shape[1], Y0.shape[0]
+    n_strands = min(N_STRANDS, n)
+    for c in prange(n_strands):
+        y_out = np.empty(m)
         inf = np.empty(3)
-        hist = np.empty((0, Y0.shape[0] + 1))
+        hist = np.empty((0, m + 1))
         hn = np.zeros(1, dtype=np.int64)
-        y0, at = Y0[:, j].copy(), atol[:, j].copy()
-        t, st, nf, ns, kd = _solve_one(t0[j], y0, P[j], regime[j], rtol, at, t_bound, max_steps[j],
-                                       max_nfev[j], y_out, inf, hist, hn, on)  # fmt: skip
-        t_out[j], status[j], nfev[j], nsteps[j], kind[j] = t, st, nf, ns, kd
-        Y_out[:, j] = y_out
-        info[:, j] = inf
+        y0, at = np.empty(m), np.empty(m)
+        for j in range(c, n, n_strands):
+            y0[:] = Y0[:, j]
+            at[:] = atol[:, j]
+            t, st, nf, ns, kd = _solve_one(t0[j], y0, P[j], regime[j], rtol, at, t_bound, max_steps[j],
+                                           max_nfev[j], y_out, inf, hist, hn, on)  # fmt: skip
+            t_out[j], status[j], nfev[j], nsteps[j], kind[j] = t, st, nf, ns, kd
+            Y_out[:, j] = y_out
+            info[:, j] = inf
 
 
 @numba.njit(cache=True)

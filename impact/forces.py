@@ -136,6 +136,17 @@ def _law(n_args: int, defaults: tuple = ()):
     return deco
 
 
+def _halves(law, coef, at):
+    """Attach the two compiled halves of a split law to it: ``law.coef(*params)`` (the factors that do
+    not depend on ``h, v``: trigonometry, roots, products of parameters) and ``law.at(h, v, c, ...)``
+    (the rest, from the tuple ``c`` of those factors). The law's body *is* ``at(h, v, coef(...))``: one
+    formula, which a caller integrating one impact may evaluate as its two halves, the first once per
+    stage (:mod:`impact.kernels`). The split keeps the law's order of operations (the hoisted factors
+    are left-associated prefixes of its products), so both give the same bits."""
+    law.coef, law.at = coef, at
+    return law
+
+
 @numba.njit(cache=True)
 def _sign(x):
     """``np.sign`` of one float: -1, 0 or +1 (NaN stays NaN)."""
@@ -206,6 +217,16 @@ def added_mass(r, rho_f, beta):
     return 0.5 * rho_f * _cap_volume(r, beta)
 
 
+@numba.njit(cache=True)
+def _gravity_coef(r, rho_s, g):
+    return (-_particle_mass(r, rho_s) * g,)
+
+
+@numba.njit(cache=True)
+def _gravity_at(h, v, c):
+    return c[0] + 0.0 * (h + v)
+
+
 @_law(5)
 def gravity(h, v, r, rho_s, g):
     """Weight, ``F_g = -(4/3) pi r^3 rho_s g`` [N] (density restored, ``docs/impact_model.md``).
@@ -214,7 +235,18 @@ def gravity(h, v, r, rho_s, g):
     ----------
     [paper] Eq. 1 (F_g, printed without rho_s).
     """
-    return -_particle_mass(r, rho_s) * g + 0.0 * (h + v)
+    return _gravity_at(h, v, _gravity_coef(r, rho_s, g))
+
+
+_halves(gravity, _gravity_coef, _gravity_at)
+
+
+@numba.njit(cache=True)
+def _buoyancy_coef(r, rho_f, beta, g):
+    return (rho_f * _cap_volume(r, beta) * g,)
+
+
+_buoyancy_at = _gravity_at  # a constant force: c[0] + 0 (h + v)
 
 
 @_law(6)
@@ -225,7 +257,21 @@ def buoyancy(h, v, r, rho_f, beta, g):
     ----------
     [paper] Eq. 1 (F_b).
     """
-    return rho_f * _cap_volume(r, beta) * g + 0.0 * (h + v)
+    return _buoyancy_at(h, v, _buoyancy_coef(r, rho_f, beta, g))
+
+
+_halves(buoyancy, _buoyancy_coef, _buoyancy_at)
+
+
+@numba.njit(cache=True)
+def _surface_tension_coef(r, gamma, beta, theta):
+    phi = beta + theta - math.pi
+    return (-2.0 * math.pi * gamma * r * math.sin(beta) * math.sin(phi),)
+
+
+@numba.njit(cache=True)
+def _surface_tension_at(h, v, c, motion):
+    return c[0] * _direction(v, motion) + 0.0 * h
 
 
 @_law(7, defaults=(0.0,))
@@ -242,8 +288,10 @@ def surface_tension(h, v, r, gamma, beta, theta, motion):
     ----------
     [paper] Eq. 1 (F_s) and section 3 (citing its ref. [12] for the meniscus force).
     """
-    phi = beta + theta - math.pi
-    return -2.0 * math.pi * gamma * r * math.sin(beta) * math.sin(phi) * _direction(v, motion) + 0.0 * h
+    return _surface_tension_at(h, v, _surface_tension_coef(r, gamma, beta, theta), motion)
+
+
+_halves(surface_tension, _surface_tension_coef, _surface_tension_at)
 
 
 @_law(4)
@@ -261,6 +309,23 @@ def drag_coefficient(v, d, rho_f, mu):
     return 24.0 / re_p + 4.0 / math.sqrt(re_p) + 0.4
 
 
+@numba.njit(cache=True)
+def _drag_coef(r, rho_f, mu, beta):
+    """``(-area, 12 mu, d, 2 sqrt(mu rho_f / d), 0.2 rho_f)`` of :func:`drag`."""
+    d = 2.0 * r
+    area = math.pi * (r * math.sin(beta)) ** 2
+    return (-area, 12.0 * mu, d, 2.0 * math.sqrt(mu * rho_f / d), 0.2 * rho_f)
+
+
+@numba.njit(cache=True)
+def _drag_at(h, v, c):
+    av = abs(v)
+    stokes = c[1] * v / c[2]
+    intermediate = c[3] * math.sqrt(av) * v
+    newton = c[4] * av * v
+    return c[0] * (stokes + intermediate + newton) + 0.0 * h
+
+
 @_law(6)
 def drag(h, v, r, rho_f, mu, beta):
     """Drag on the wetted cross-section, ``F_d = -(1/2) C_d rho_f pi (r sin beta)^2 |v| v`` [N] (Eq. 1-2).
@@ -275,13 +340,20 @@ def drag(h, v, r, rho_f, mu, beta):
     ----------
     [paper] Eqs. 1-2 (F_d and C_d).
     """
-    d = 2.0 * r
-    area = math.pi * (r * math.sin(beta)) ** 2
-    av = abs(v)
-    stokes = 12.0 * mu * v / d
-    intermediate = 2.0 * math.sqrt(mu * rho_f / d) * math.sqrt(av) * v
-    newton = 0.2 * rho_f * av * v
-    return -area * (stokes + intermediate + newton) + 0.0 * h
+    return _drag_at(h, v, _drag_coef(r, rho_f, mu, beta))
+
+
+_halves(drag, _drag_coef, _drag_at)
+
+
+@numba.njit(cache=True)
+def _lubrication_coef(r, mu):
+    return (-6.0 * math.pi * mu * r**2,)
+
+
+@numba.njit(cache=True)
+def _lubrication_at(h, v, c, h_r):
+    return c[0] * v / _gap(h, h_r)
 
 
 @_law(5)
@@ -296,7 +368,27 @@ def lubrication(h, v, r, mu, h_r):
     [paper] section 3 (F_l, citing its ref. [11]) and Eq. 9; [Gollwitzer 2012] (the same force in the
     energy budget).
     """
-    return -6.0 * math.pi * mu * r**2 * v / _gap(h, h_r)
+    return _lubrication_at(h, v, _lubrication_coef(r, mu), h_r)
+
+
+_halves(lubrication, _lubrication_coef, _lubrication_at)
+
+
+@numba.njit(cache=True)
+def _bridge_coef(r, gamma, theta, V_b, geometry):
+    """``(-k 2 pi gamma r cos(theta), max(L, TINY))`` of :func:`bridge`."""
+    k = geometry
+    length = math.sqrt(2.0 * max(V_b, 0.0) / max(k * math.pi * r, TINY))
+    return (-k * 2.0 * math.pi * gamma * r * math.cos(theta), max(length, TINY))
+
+
+@numba.njit(cache=True)
+def _bridge_at(h, v, c, h_r, motion):
+    s = _gap(h, h_r)
+    x = min(s / c[1], 1e150)
+    root = math.sqrt(1.0 + x**2)
+    shape = 1.0 / ((root + x) * root)
+    return c[0] * shape * _direction(v, motion)
 
 
 @_law(9, defaults=(0.0,))
@@ -319,13 +411,10 @@ def bridge(h, v, r, gamma, theta, h_r, V_b, geometry, motion):
     [paper] Eq. 3; [Pitois 2000] and [Willett 2000] (the equal-sphere bridge); [Butt & Kappl 2009]
     (the sphere-plate limit ``4 pi gamma R cos(theta)``).
     """
-    k = geometry
-    s = _gap(h, h_r)
-    length = math.sqrt(2.0 * max(V_b, 0.0) / max(k * math.pi * r, TINY))
-    x = min(s / max(length, TINY), 1e150)
-    root = math.sqrt(1.0 + x**2)
-    shape = 1.0 / ((root + x) * root)
-    return -k * 2.0 * math.pi * gamma * r * math.cos(theta) * shape * _direction(v, motion)
+    return _bridge_at(h, v, _bridge_coef(r, gamma, theta, V_b, geometry), h_r, motion)
+
+
+_halves(bridge, _bridge_coef, _bridge_at)
 
 
 @_law(5)
@@ -406,6 +495,19 @@ def rupture_distance(v, mu, gamma, theta, V_b, ca_max):
     return _static_rupture_distance(theta, V_b) * (1.0 + math.sqrt(ca))
 
 
+@numba.njit(cache=True)
+def _rupture_excess_coef(theta, V_b):
+    """``(h_0, h_0^2)`` of :func:`rupture_excess`."""
+    h0 = _static_rupture_distance(theta, V_b)
+    return (h0, h0**2)
+
+
+@numba.njit(cache=True)
+def _rupture_excess_at(h, v, c, mu, gamma, motion, ca_max):
+    gap = h - c[0]
+    return gap * abs(gap) - c[1] * _capillary_number(v, mu, gamma, motion, ca_max)
+
+
 @_law(8, defaults=(1.0, math.inf))
 def rupture_excess(h, v, mu, gamma, theta, V_b, motion, ca_max):
     """``(h - h_0)|h - h_0| - h_0^2 Ca`` [m^2]: has the sign of ``h - h_rup(v)`` while the sphere rises,
@@ -422,9 +524,10 @@ def rupture_excess(h, v, mu, gamma, theta, V_b, motion, ca_max):
     ----------
     [paper] Eq. 4 as corrected in :func:`rupture_distance`; [Lian 1993]; [Pitois 2000].
     """
-    h0 = _static_rupture_distance(theta, V_b)
-    gap = h - h0
-    return gap * abs(gap) - h0**2 * _capillary_number(v, mu, gamma, motion, ca_max)
+    return _rupture_excess_at(h, v, _rupture_excess_coef(theta, V_b), mu, gamma, motion, ca_max)
+
+
+_halves(rupture_excess, _rupture_excess_coef, _rupture_excess_at)
 
 
 #: The bridge-volume models of :func:`bridge_volume`: the paper's, and one that depends on the film.

@@ -35,8 +35,9 @@ from . import forces as fl
 from .forces import GAP_FLOOR, TINY, WORK_TERMS
 
 __all__ = ["N_PAR", "PARAM_NAMES", "pack", "rhs_point", "events_point", "choose_regime_point",
-           "next_regime_point", "sliding_alpha_point", "rhs_cols", "events_cols", "choose_regime_cols",
-           "next_regime_cols", "sliding_alpha_cols", "DIRECTIONS", "KERNELS"]  # fmt: skip
+           "next_regime_point", "sliding_alpha_point", "derive", "N_C", "rhs_cols", "events_cols",
+           "choose_regime_cols", "next_regime_cols", "sliding_alpha_cols", "DIRECTIONS",
+           "KERNELS"]  # fmt: skip
 
 #: The named entries of the parameter vector, in order.
 PARAM_NAMES: tuple[str, ...] = (
@@ -61,16 +62,23 @@ _W = {name: k for k, name in enumerate(WORK_TERMS)}
 W_GRAV, W_BUOY, W_ST, W_BR, W_DRAG, W_LUB, W_ADDED = (_W[k] for k in (
     "gravity", "buoyancy", "surface_tension", "bridge", "drag", "lubrication", "added_mass"))  # fmt: skip
 
-_gravity = fl.gravity.scalar
-_buoyancy = fl.buoyancy.scalar
-_surface_tension = fl.surface_tension.scalar
-_bridge = fl.bridge.scalar
-_drag = fl.drag.scalar
-_lubrication = fl.lubrication.scalar
+# the force laws, as their two compiled halves (``law.coef`` once per stage into ``C``, ``law.at`` per
+# point: :func:`impact.forces._halves`), and the laws used whole
+_gravity_coef, _gravity_at = fl.gravity.coef, fl.gravity.at
+_buoyancy_coef, _buoyancy_at = fl.buoyancy.coef, fl.buoyancy.at
+_surface_tension_coef, _surface_tension_at = fl.surface_tension.coef, fl.surface_tension.at
+_bridge_coef, _bridge_at = fl.bridge.coef, fl.bridge.at
+_drag_coef, _drag_at = fl.drag.coef, fl.drag.at
+_lubrication_coef, _lubrication_at = fl.lubrication.coef, fl.lubrication.at
+_rupture_excess_coef, _rupture_excess_at = fl.rupture_excess.coef, fl.rupture_excess.at
 _particle_mass = fl.particle_mass.scalar
 _added_mass = fl.added_mass.scalar
 _film_reynolds_excess = fl.film_reynolds_excess.scalar
-_rupture_excess = fl.rupture_excess.scalar
+
+#: The stage constants ``C`` (:func:`derive`): the laws' ``coef`` halves, the masses.
+(C_FG, C_FB, C_FS, C_BR0, C_BR1, C_D0, C_D1, C_D2, C_D3, C_D4, C_LUB, C_M, C_MA, C_H0,
+ C_H0SQ) = range(15)  # fmt: skip
+N_C = 15
 
 
 #: The values of the parameter vector's entries that stage parameters may leave out (the paper's options).
@@ -99,23 +107,51 @@ def pack(p: Mapping[str, Any], n: int | None = None) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def parts_point(h, v, P):
+def derive(P, C):
+    """The stage's constants into ``C`` (length :data:`N_C`), once per stage and impact: the ``coef``
+    halves of the active force laws (the factors that do not depend on ``h, v``), the particle's and
+    the added mass, the static rupture distance (stage III). 0 where a term is off."""
+    r, rho_f, beta, mu, g = P[P_R], P[P_RHO_F], P[P_BETA], P[P_MU], P[P_G]
+    for i in range(N_C):
+        C[i] = 0.0
+    if P[P_ON + W_GRAV] != 0.0:
+        C[C_FG] = _gravity_coef(r, P[P_RHO_S], g)[0]
+    if P[P_ON + W_BUOY] != 0.0:
+        C[C_FB] = _buoyancy_coef(r, rho_f, beta, g)[0]
+    if P[P_ON + W_ST] != 0.0:
+        C[C_FS] = _surface_tension_coef(r, P[P_GAMMA], beta, P[P_THETA])[0]
+    if P[P_ON + W_BR] != 0.0:
+        C[C_BR0], C[C_BR1] = _bridge_coef(r, P[P_GAMMA], P[P_THETA], P[P_V_B], P[P_GEOM])
+    if P[P_ON + W_DRAG] != 0.0:
+        C[C_D0], C[C_D1], C[C_D2], C[C_D3], C[C_D4] = _drag_coef(r, rho_f, mu, beta)
+    if P[P_ON + W_LUB] != 0.0:
+        C[C_LUB] = _lubrication_coef(r, mu)[0]
+    C[C_M] = _particle_mass(r, P[P_RHO_S])
+    if P[P_ON + W_ADDED] != 0.0:
+        C[C_MA] = _added_mass(r, rho_f, beta)
+    if P[P_STAGE] != 1.0:
+        C[C_H0], C[C_H0SQ] = _rupture_excess_coef(P[P_THETA], P[P_V_B])
+
+
+@numba.njit(cache=True)
+def parts_point(h, v, P, C):
     """Every force at ``(h, v)`` (0 where a term is off) and the sums of the regime logic:
     ``(F_g, F_b, F_s, F_c, F_d, F_l, m, m_eff, other, inertial, lub)`` (see
-    :func:`impact.model.force_parts`)."""
-    r, rho_f, beta, mu = P[P_R], P[P_RHO_F], P[P_BETA], P[P_MU]
-    fg = _gravity(h, v, r, P[P_RHO_S], P[P_G]) if P[P_ON + W_GRAV] != 0.0 else 0.0
-    fb = _buoyancy(h, v, r, rho_f, beta, P[P_G]) if P[P_ON + W_BUOY] != 0.0 else 0.0
+    :func:`impact.model.force_parts`); ``C`` the stage's constants (:func:`derive`)."""
+    fg = _gravity_at(h, v, (C[C_FG],)) if P[P_ON + W_GRAV] != 0.0 else 0.0
+    fb = _buoyancy_at(h, v, (C[C_FB],)) if P[P_ON + W_BUOY] != 0.0 else 0.0
     fs = 0.0
     if P[P_ON + W_ST] != 0.0:
-        fs = _surface_tension(h, v, r, P[P_GAMMA], beta, P[P_THETA], P[P_MOTION])
+        fs = _surface_tension_at(h, v, (C[C_FS],), P[P_MOTION])
     fc = 0.0
     if P[P_ON + W_BR] != 0.0:
-        fc = _bridge(h, v, r, P[P_GAMMA], P[P_THETA], P[P_H_R], P[P_V_B], P[P_GEOM], P[P_MOTION])
-    fd = _drag(h, v, r, rho_f, mu, beta) if P[P_ON + W_DRAG] != 0.0 else 0.0
-    fl_ = _lubrication(h, v, r, mu, P[P_H_R]) if P[P_ON + W_LUB] != 0.0 else 0.0
-    m = _particle_mass(r, P[P_RHO_S])
-    ma = _added_mass(r, rho_f, beta) if P[P_ON + W_ADDED] != 0.0 else 0.0
+        fc = _bridge_at(h, v, (C[C_BR0], C[C_BR1]), P[P_H_R], P[P_MOTION])
+    fd = 0.0
+    if P[P_ON + W_DRAG] != 0.0:
+        fd = _drag_at(h, v, (C[C_D0], C[C_D1], C[C_D2], C[C_D3], C[C_D4]))
+    fl_ = _lubrication_at(h, v, (C[C_LUB],), P[P_H_R]) if P[P_ON + W_LUB] != 0.0 else 0.0
+    m = C[C_M]
+    ma = C[C_MA]
     always = P[P_BUOY]
     other = fg + fs + fc + always * fb
     inertial = fd + (1.0 - always) * fb
@@ -138,20 +174,20 @@ def _alpha_raw(h, v, m_eff, other, inertial, lub):
 
 
 @numba.njit(cache=True)
-def sliding_alpha_point(h, v, P):
+def sliding_alpha_point(h, v, P, C):
     """The Filippov weight ``alpha`` (unclipped) of lubrication that keeps Re_f constant
     ([Filippov 1988] on the [paper]'s Re_f = 1 switch)."""
-    pr = parts_point(h, v, P)
+    pr = parts_point(h, v, P, C)
     return _alpha_raw(h, v, pr[7], pr[8], pr[9], pr[10])
 
 
 @numba.njit(cache=True)
-def rhs_point(h, v, P, regime, dy):
+def rhs_point(h, v, P, C, regime, dy):
     """``dy/dt`` at one point into ``dy`` (length ``N_STATE``): ``(m_p + m_a) dv/dt = F_g + F_b + F_s
     + F_c + F_d + F_l`` ([paper] Eq. 1, F_a moved left), buoyancy and drag weighted by ``1 - w``,
     lubrication by ``w`` (0 inertial, 1 lubrication, the clipped Filippov weight sliding); with the
     ``buoyancy = "always"`` option buoyancy has weight 1. The works' rates are ``F_k v``."""
-    fg, fb, fs, fc, fd, flub, m, m_eff, other, inertial, lub = parts_point(h, v, P)
+    fg, fb, fs, fc, fd, flub, m, m_eff, other, inertial, lub = parts_point(h, v, P, C)
     if regime == SLIDING:
         w = min(max(_alpha_raw(h, v, m_eff, other, inertial, lub), 0.0), 1.0)
     elif regime == LUBRICATION:
@@ -181,10 +217,10 @@ def regime_q(h, v, P):
 
 
 @numba.njit(cache=True)
-def _regimes_ok(h, v, P):
+def _regimes_ok(h, v, P, C):
     """Which pure regime is consistent with its side of Re_f = 1: each regime's acceleration against
     the sliding one (lubrication must drive Re_f down, inertial up)."""
-    pr = parts_point(h, v, P)
+    pr = parts_point(h, v, P, C)
     m_eff, other, inertial, lub = pr[7], pr[8], pr[9], pr[10]
     a_s = _sliding_acceleration(h, v)
     a_lub = (other + lub) / m_eff
@@ -194,7 +230,7 @@ def _regimes_ok(h, v, P):
 
 
 @numba.njit(cache=True)
-def choose_regime_point(h, v, P):
+def choose_regime_point(h, v, P, C):
     """The regime code at ``(h, v)``: inertial where Re_f > 1, lubrication where Re_f < 1; on the
     surface (within 1e-8) lubrication if its field moves Re_f below 1, else inertial if its field
     moves it above, else sliding (Filippov)."""
@@ -203,38 +239,38 @@ def choose_regime_point(h, v, P):
         return INERTIAL
     if q < -SURFACE_EPS:
         return LUBRICATION
-    lub_ok, in_ok = _regimes_ok(h, v, P)
+    lub_ok, in_ok = _regimes_ok(h, v, P, C)
     if lub_ok:
         return LUBRICATION
     return INERTIAL if in_ok else SLIDING
 
 
 @numba.njit(cache=True)
-def next_regime_point(h, v, P, old):
+def next_regime_point(h, v, P, C, old):
     """The regime after a regime-exit event: from sliding, lubrication if the weight left [0, 1] above
     (``alpha >= 1/2``), else inertial; from a pure regime, the other one if its field leaves the
     surface on its own side, else sliding."""
     if old == SLIDING:
-        return LUBRICATION if sliding_alpha_point(h, v, P) >= 0.5 else INERTIAL
-    lub_ok, in_ok = _regimes_ok(h, v, P)
+        return LUBRICATION if sliding_alpha_point(h, v, P, C) >= 0.5 else INERTIAL
+    lub_ok, in_ok = _regimes_ok(h, v, P, C)
     if old == INERTIAL:
         return LUBRICATION if lub_ok else SLIDING
     return INERTIAL if in_ok else SLIDING
 
 
 @numba.njit(cache=True)
-def regime_exit_point(h, v, P, regime):
+def regime_exit_point(h, v, P, C, regime):
     """The regime-exit event's value: crosses 0 upward when Re_f crosses 1 out of the regime's side,
     or, sliding, when the Filippov weight leaves [0, 1] by more than 1e-8."""
     if regime == SLIDING:
-        alpha = sliding_alpha_point(h, v, P)
+        alpha = sliding_alpha_point(h, v, P, C)
         return max(alpha - 1.0, -alpha) - SLIDING_EPS
     q = regime_q(h, v, P)
     return -q if regime == INERTIAL else q
 
 
 @numba.njit(cache=True)
-def events_point(h, v, P, regime, out):
+def events_point(h, v, P, C, regime, out):
     """The stage's three event values into ``out``: stage I ``(h, v, exit)`` (wall, stall, regime exit),
     stage III ``(rupture excess, v, exit)`` (rupture, captured, regime exit); directions
     :data:`DIRECTIONS`. The rupture value is :func:`impact.forces.rupture_excess` ([paper] Eq. 4
@@ -242,9 +278,9 @@ def events_point(h, v, P, regime, out):
     if P[P_STAGE] == 1.0:
         out[0] = h
     else:
-        out[0] = _rupture_excess(h, v, P[P_MU], P[P_GAMMA], P[P_THETA], P[P_V_B], P[P_MOTION], P[P_CA_MAX])
+        out[0] = _rupture_excess_at(h, v, (C[C_H0], C[C_H0SQ]), P[P_MU], P[P_GAMMA], P[P_MOTION], P[P_CA_MAX])
     out[1] = v
-    out[2] = regime_exit_point(h, v, P, regime)
+    out[2] = regime_exit_point(h, v, P, C, regime)
 
 
 # ---- column loops: the reference path's entry points (one column = one point of one impact) -------
@@ -254,8 +290,10 @@ def events_point(h, v, P, regime, out):
 def rhs_cols(Y, P, regime, out):
     """:func:`rhs_point` for every column of ``Y`` ``(N_STATE, n)``, parameters ``P`` ``(N_PAR, n)``."""
     dy = np.empty(N_STATE)
+    C = np.empty(N_C)
     for j in range(Y.shape[1]):
-        rhs_point(Y[0, j], Y[1, j], P[:, j], regime[j], dy)
+        derive(P[:, j], C)
+        rhs_point(Y[0, j], Y[1, j], P[:, j], C, regime[j], dy)
         out[:, j] = dy
 
 
@@ -263,37 +301,47 @@ def rhs_cols(Y, P, regime, out):
 def events_cols(Y, P, regime, out):
     """:func:`events_point` for every column (``out`` of shape ``(3, n)``)."""
     g = np.empty(3)
+    C = np.empty(N_C)
     for j in range(Y.shape[1]):
-        events_point(Y[0, j], Y[1, j], P[:, j], regime[j], g)
+        derive(P[:, j], C)
+        events_point(Y[0, j], Y[1, j], P[:, j], C, regime[j], g)
         out[:, j] = g
 
 
 @numba.njit(cache=True)
 def choose_regime_cols(Y, P, out):
     """:func:`choose_regime_point` for every column."""
+    C = np.empty(N_C)
     for j in range(Y.shape[1]):
-        out[j] = choose_regime_point(Y[0, j], Y[1, j], P[:, j])
+        derive(P[:, j], C)
+        out[j] = choose_regime_point(Y[0, j], Y[1, j], P[:, j], C)
 
 
 @numba.njit(cache=True)
 def next_regime_cols(Y, P, old, out):
     """:func:`next_regime_point` for every column."""
+    C = np.empty(N_C)
     for j in range(Y.shape[1]):
-        out[j] = next_regime_point(Y[0, j], Y[1, j], P[:, j], old[j])
+        derive(P[:, j], C)
+        out[j] = next_regime_point(Y[0, j], Y[1, j], P[:, j], C, old[j])
 
 
 @numba.njit(cache=True)
 def sliding_alpha_cols(Y, P, out):
     """:func:`sliding_alpha_point` for every column."""
+    C = np.empty(N_C)
     for j in range(Y.shape[1]):
-        out[j] = sliding_alpha_point(Y[0, j], Y[1, j], P[:, j])
+        derive(P[:, j], C)
+        out[j] = sliding_alpha_point(Y[0, j], Y[1, j], P[:, j], C)
 
 
 @numba.njit(cache=True)
 def parts_cols(Y, P, out):
     """:func:`parts_point` for every column (``out`` of shape ``(11, n)``)."""
+    C = np.empty(N_C)
     for j in range(Y.shape[1]):
-        pr = parts_point(Y[0, j], Y[1, j], P[:, j])
+        derive(P[:, j], C)
+        pr = parts_point(Y[0, j], Y[1, j], P[:, j], C)
         for i in range(11):
             out[i, j] = pr[i]
 

@@ -38,12 +38,47 @@ def test_every_law_is_one_compiled_source_with_a_generated_ufunc(name):
     assert law.scalar._cache.__class__.__name__ != "NullCache"  # cached on disk (cache=True)
 
 
+SPLIT = ("gravity", "buoyancy", "surface_tension", "bridge", "drag", "lubrication", "rupture_excess")
+
+
 def test_the_kernels_call_the_force_laws_dispatchers_themselves():
-    for attr, name in [("_gravity", "gravity"), ("_buoyancy", "buoyancy"), ("_bridge", "bridge"),
-                       ("_surface_tension", "surface_tension"), ("_drag", "drag"),
-                       ("_lubrication", "lubrication"), ("_rupture_excess", "rupture_excess"),
-                       ("_film_reynolds_excess", "film_reynolds_excess")]:  # fmt: skip
-        assert getattr(kernels, attr) is getattr(fl, name).scalar
+    for name in ("particle_mass", "added_mass", "film_reynolds_excess"):
+        assert getattr(kernels, f"_{name}") is getattr(fl, name).scalar
+    for name in SPLIT:  # the laws evaluated in two halves: the kernels hold the law's own halves
+        law = getattr(fl, name)
+        assert getattr(kernels, f"_{name}_coef") is law.coef
+        assert getattr(kernels, f"_{name}_at") is law.at
+
+
+@pytest.mark.parametrize("name", SPLIT)
+def test_a_split_law_is_its_two_halves(name):
+    # the law's one body is at(h, v, coef(params)); the halves are module globals it calls by name
+    law = getattr(fl, name)
+    src = inspect.getsource(law.py_func)
+    assert f"_{name}_at(h, v, _{name}_coef(" in src
+    assert law.py_func.__globals__[f"_{name}_at"] is law.at
+    assert law.py_func.__globals__[f"_{name}_coef"] is law.coef
+
+
+@pytest.mark.parametrize("stage", [1, 3])
+def test_the_stage_constants_give_the_whole_laws_bit_for_bit(stage):
+    # derive() once per stage, then the halves per point == each law evaluated whole, to the last bit
+    scenes, h, v, _ = _random_points(30, 100 + stage)
+    for j, sc in enumerate(scenes):
+        p = model.stage_params(sc.params(), stage, regime=0.0)
+        P = kernels.pack(p, 1)
+        parts, ev = np.empty((11, 1)), np.empty((3, 1))
+        Y = np.array([[h[j]], [v[j]]] + [[0.0]] * (kernels.N_STATE - 2))
+        kernels.parts_cols(Y, P, parts)
+        kernels.events_cols(Y, P, np.zeros(1), ev)
+        on = set(p["terms"])
+        whole = {name: float(term(h[j], v[j], p)) if name in on else 0.0 for name, term in fl.FORCES.items()}
+        got = dict(zip(fl.FORCES, parts[:6, 0], strict=True))
+        assert got == whole
+        assert parts[6, 0] == fl.particle_mass.scalar(p["r"], p["rho_s"])
+        if stage == 3:
+            args = (p["mu"], p["gamma"], p["theta"], p["V_b"], p["motion"], p["ca_max"])
+            assert ev[0, 0] == fl.rupture_excess.scalar(h[j], v[j], *args)
 
 
 def test_both_paths_call_the_same_compiled_kernels():
