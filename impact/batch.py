@@ -434,6 +434,9 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
 #: ``c, c + n_strands, ...``), split over the threads by ``prange``: a grid's neighbouring impacts cost
 #: alike, so interleaving balances the threads where contiguous halves did not.
 N_STRANDS = 256
+#: Strands a thread takes at a time (numba's dynamic scheduling, ``set_parallel_chunksize``): on a
+#: shared machine a thread that is descheduled would otherwise hold up the whole batch.
+STRAND_CHUNK = 4
 
 
 @numba.njit(cache=True, parallel=True)
@@ -555,11 +558,17 @@ class BatchBackend:
             fired = status >= 0
             status[fired] = position[status[fired]]
         elif n:
-            solve_columns(t0s, y0, P, regime, float(rtol), atol, float(t_bound), steps, nf_int, t_out, y_out,
-                          status, nfev, nsteps, kind, info, on)  # fmt: skip
+            old_chunk = numba.set_parallel_chunksize(STRAND_CHUNK)  # dynamic: a thread without a core
+            try:  # leaves its strands to the others
+                solve_columns(t0s, y0, P, regime, float(rtol), atol, float(t_bound), steps, nf_int, t_out,
+                              y_out, status, nfev, nsteps, kind, info, on)  # fmt: skip
+            finally:
+                numba.set_parallel_chunksize(old_chunk)
         fired = status >= 0
         status[fired] = position[status[fired]]  # the index in the caller's list of events
-        msgs = [_message(int(kind[j]), float(nf_lim[j]), info[:, j]) if kind[j] else "" for j in range(n)]
+        msgs = [""] * n
+        for j in np.flatnonzero(kind):  # a message only where a solve stopped without an event
+            msgs[j] = _message(int(kind[j]), float(nf_lim[j]), info[:, j])
         return StageSolution(t_out, y_out, status.astype(int), nfev, nsteps, hist, msgs)
 
 
