@@ -14,7 +14,9 @@ A program that prints tables (and writes them to ``processed/``), never a timed 
 2. **Headline.** A 10,000-impact sweep (v0 x delta x both liquids) timed as the honest baseline loop
    at the loosest tolerance whose maximum error in the table is <= 1e-6 (the ``user`` rows are the
    tolerance scan), against the fast integrator at the loosest tolerance with equal or better error
-   (within 1 %), on all of numba's threads and on one, interleaved in the same run, and their ratios;
+   (``fast_error <= baseline_error``, literally: where the baseline's own rtol misses it by round-off
+   between the two right-hand sides, the fast rows are refined between the decades, :data:`REFINE`),
+   on all of numba's threads and on one, interleaved in the same run, and their ratios;
    the package's reference path (``solve_ivp`` over :func:`impact.model.rhs`) as a second baseline,
    timed on :data:`PACKAGE_SAMPLE` impacts and extrapolated (said so); the JIT's cost in two fresh
    processes (:func:`jit_cost`). Both errors are also measured on a seeded random subset of the
@@ -73,7 +75,9 @@ PACKAGE_SAMPLE = 500
 REFERENCE_RTOL = 1e-11
 TOLERANCES = (1e-4, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
 TARGET_ERROR = 1e-6
-_TIE = 0.01  # "equal error": within 1 % (the batch integrator is RK45's own scheme)
+#: Where the fast integrator at the baseline's rtol has a (round-off) larger error than the baseline, its
+#: rows are refined at ``rtol 10^(-k/4)`` of it, for these ``k``, and the loosest one that is no worse taken.
+REFINE = (1, 2, 3)
 _OUTPUT = Path("processed")
 
 
@@ -233,6 +237,19 @@ def work_precision(
                    "nfev_median": float(np.median(res.nfev)), **_errors(res, ref)}  # fmt: skip
             rows.append(row)
             log(_fmt_row(row))
+    if "batch" in methods:
+        base = _operating_points(rows)[0]
+        at_base = [r for r in rows if r["method"] == "batch" and r["rtol"] == base["rtol"]]
+        if at_base and at_base[0]["error"] > base["error"]:  # missed by round-off: refine the fast rows
+            for k in REFINE:
+                tol = base["rtol"] * 10.0 ** (-k / 4)
+                sec, res = _timed(lambda tol=tol: _run("batch", imp, tol), repeats)
+                row = {"method": "batch", "rtol": tol, "seconds_per_impact": sec / n_scenes,
+                       "nfev_median": float(np.median(res.nfev)), **_errors(res, ref_dop)}  # fmt: skip
+                rows.append(row)
+                log(_fmt_row(row) + " (refined)")
+                if row["error"] <= base["error"]:
+                    break
     return rows, ref_info
 
 
@@ -242,7 +259,7 @@ _HEAD += f"{'ms/impact':>10} {'nfev':>6} outcomes"
 
 def _fmt_row(r) -> str:
     return (
-        f"{r['method']:<8} {r['rtol']:>7.0e} {r['de_wet_median']:>10.2e} {r['de_wet_max']:>10.2e} "
+        f"{r['method']:<8} {r['rtol']:>7.2g} {r['de_wet_median']:>10.2e} {r['de_wet_max']:>10.2e} "
         f"{r['v3_median']:>9.2e} {r['v3_max']:>9.2e} {1e3 * r['seconds_per_impact']:>10.3f} "
         f"{r['nfev_median']:>6.0f} {'same' if r['outcomes_equal'] else 'DIFFER'}"
     )
@@ -269,7 +286,7 @@ def _operating_points(rows: list[dict[str, Any]]) -> tuple[dict[str, Any], dict[
     base = _pick(rows, user, TARGET_ERROR)
     if base is None:
         base = min((r for r in rows if r["method"] == user), key=lambda r: r["error"])
-    fast = _pick(rows, "batch", base["error"] * (1 + _TIE))
+    fast = _pick(rows, "batch", base["error"])
     if fast is None:
         fast = min((r for r in rows if r["method"] == "batch"), key=lambda r: r["error"])
     package = [r for r in rows if r["method"] == "RK45" and r["rtol"] == base["rtol"]]

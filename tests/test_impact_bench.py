@@ -97,3 +97,17 @@ def test_bench_every_method(tmp_path):
     assert res["jit"]["first_process_seconds"] >= res["jit"]["cached_process_seconds"]
     assert all(r["outcomes_equal"] for r in res["table"])
     assert res["reference"]["dop853_vs_radau_error"] < 1e-9
+
+
+def test_the_fast_row_has_equal_or_better_error_literally():
+    # a fast row at the baseline's rtol that is worse by round-off (1e-4 relative) is not "equal error"
+    from impact.bench import USER, _operating_points
+
+    def row(method, rtol, error):
+        return {"method": method, "rtol": rtol, "error": error}
+
+    rows = [row(USER, 1e-7, 2e-6), row(USER, 1e-8, 1.3486e-7), row("batch", 1e-8, 1.3488e-7),
+            row("batch", 5.6e-9, 1.3486e-7), row("batch", 1e-9, 1.1e-8)]  # fmt: skip
+    base, fast, _ = _operating_points(rows)
+    assert base["rtol"] == 1e-8
+    assert fast["rtol"] == 5.6e-9 and fast["error"] <= base["error"]
