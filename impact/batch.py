@@ -41,7 +41,7 @@ from .events import ROOT_ITER, SLOPE_STEP
 from .forces import TINY
 from .solvers import FAILED, STEP_LIMIT, T_BOUND, StageSolution, non_finite_message, register_backend
 
-__all__ = ["BatchBackend", "solve_columns"]
+__all__ = ["BatchBackend", "solve_columns", "solve_columns_serial"]
 
 # Dormand-Prince 5(4), exactly scipy's RK45 tableau, controller constants and interpolant.
 _A = np.ascontiguousarray(RK45.A, dtype=float)
@@ -437,30 +437,50 @@ N_STRANDS = 256
 #: Strands a thread takes at a time (numba's dynamic scheduling, ``set_parallel_chunksize``): on a
 #: shared machine a thread that is descheduled would otherwise hold up the whole batch.
 STRAND_CHUNK = 4
+#: Batches smaller than this run on the calling thread: a few hundred impacts are ~2 ms of work, and
+#: a parallel region waits for its slowest thread (on a shared machine, one without a core: 10-30 ms).
+SERIAL_BELOW = 256
+
+
+@numba.njit(cache=True)
+def _solve_strand(c, n_strands, t0, Y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, t_out, Y_out,
+                  status, nfev, nsteps, kind, info, on):  # fmt: skip
+    """:func:`_solve_one` for the impacts ``c, c + n_strands, ...`` of a batch (one strand), with its
+    buffers allocated once."""
+    n, m = Y0.shape[1], Y0.shape[0]
+    y_out = np.empty(m)
+    inf = np.empty(3)
+    hist = np.empty((0, m + 1))
+    hn = np.zeros(1, dtype=np.int64)
+    y0, at = np.empty(m), np.empty(m)
+    for j in range(c, n, n_strands):
+        y0[:] = Y0[:, j]
+        at[:] = atol[:, j]
+        t, st, nf, ns, kd = _solve_one(t0[j], y0, P[j], regime[j], rtol, at, t_bound, max_steps[j],
+                                       max_nfev[j], y_out, inf, hist, hn, on)  # fmt: skip
+        t_out[j], status[j], nfev[j], nsteps[j], kind[j] = t, st, nf, ns, kd
+        Y_out[:, j] = y_out
+        info[:, j] = inf
 
 
 @numba.njit(cache=True, parallel=True)
 def solve_columns(t0, Y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, t_out, Y_out, status, nfev,
                   nsteps, kind, info, on):  # fmt: skip
     """:func:`_solve_one` for every impact (row ``j`` of ``P`` ``(n, N_PAR)``, column ``j`` of ``Y0``),
-    in parallel (``prange`` over :data:`N_STRANDS` interleaved strands, buffers allocated once per
-    strand). Outputs are filled per impact."""
-    n, m = Y0.shape[1], Y0.shape[0]
-    n_strands = min(N_STRANDS, n)
+    in parallel (``prange`` over :data:`N_STRANDS` interleaved strands, :func:`_solve_strand`).
+    Outputs are filled per impact."""
+    n_strands = min(N_STRANDS, Y0.shape[1])
     for c in prange(n_strands):
-        y_out = np.empty(m)
-        inf = np.empty(3)
-        hist = np.empty((0, m + 1))
-        hn = np.zeros(1, dtype=np.int64)
-        y0, at = np.empty(m), np.empty(m)
-        for j in range(c, n, n_strands):
-            y0[:] = Y0[:, j]
-            at[:] = atol[:, j]
-            t, st, nf, ns, kd = _solve_one(t0[j], y0, P[j], regime[j], rtol, at, t_bound, max_steps[j],
-                                           max_nfev[j], y_out, inf, hist, hn, on)  # fmt: skip
-            t_out[j], status[j], nfev[j], nsteps[j], kind[j] = t, st, nf, ns, kd
-            Y_out[:, j] = y_out
-            info[:, j] = inf
+        _solve_strand(c, n_strands, t0, Y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, t_out, Y_out,
+                      status, nfev, nsteps, kind, info, on)  # fmt: skip
+
+
+@numba.njit(cache=True)
+def solve_columns_serial(t0, Y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, t_out, Y_out, status,
+                         nfev, nsteps, kind, info, on):  # fmt: skip
+    """:func:`solve_columns` on the calling thread (a batch below :data:`SERIAL_BELOW` impacts)."""
+    _solve_strand(0, 1, t0, Y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, t_out, Y_out, status,
+                  nfev, nsteps, kind, info, on)  # fmt: skip
 
 
 @numba.njit(cache=True)
@@ -557,6 +577,9 @@ class BatchBackend:
                 hist.append((buf[: hn[0], 0].copy(), buf[: hn[0], 1:].T.copy()))
             fired = status >= 0
             status[fired] = position[status[fired]]
+        elif 0 < n < SERIAL_BELOW:
+            solve_columns_serial(t0s, y0, P, regime, float(rtol), atol, float(t_bound), steps, nf_int, t_out,
+                                 y_out, status, nfev, nsteps, kind, info, on)  # fmt: skip
         elif n:
             old_chunk = numba.set_parallel_chunksize(STRAND_CHUNK)  # dynamic: a thread without a core
             try:  # leaves its strands to the others
