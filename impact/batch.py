@@ -297,6 +297,83 @@ def _ev_slopes(y_end, back, f_end, P, C, regime, g_end, tmp, g_back, d):
 
 
 @numba.njit(cache=True)
+def _trial_step(t, y, h, P, C, regime, rtol, atol, K, tmp, y_new, err, scale, info):
+    """One Dormand-Prince 5(4) trial step of size ``h`` from ``(t, y)`` (``K[0]`` = f(y)): the stages
+    into ``K[1:]``, the new state into ``y_new``; returns scipy's scaled error norm, or -1.0 where a
+    stage's right-hand side is not finite (``info`` then gets its ``(t, h, v)``)."""
+    n = y.shape[0]
+    for s in range(1, _NS):
+        for i in range(n):
+            acc_ = 0.0
+            for q in range(s):
+                acc_ += _A[s, q] * K[q, i]
+            tmp[i] = y[i] + h * acc_
+        kn.rhs_point(tmp[0], tmp[1], P, C, regime, K[s])
+        if not _finite(K[s]):
+            info[0], info[1], info[2] = t + _C[s] * h, tmp[0], tmp[1]
+            return -1.0
+    for i in range(n):
+        acc_ = 0.0
+        for q in range(_NS):
+            acc_ += _B[q] * K[q, i]
+        y_new[i] = y[i] + h * acc_
+    kn.rhs_point(y_new[0], y_new[1], P, C, regime, K[_NS])
+    if not _finite(K[_NS]):
+        info[0], info[1], info[2] = t + h, y_new[0], y_new[1]
+        return -1.0
+    for i in range(n):
+        e = 0.0
+        for q in range(_NS + 1):
+            e += _E[q] * K[q, i]
+        err[i] = h * e
+        scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
+    return _rms_scaled(err, scale)
+
+
+@numba.njit(cache=True)
+def _next_step(h, en, rejected):
+    """scipy RK45's step-size rule: ``(next |h|, accepted)`` after a trial of error norm ``en`` (no
+    growth right after a rejection)."""
+    if en < 1.0:
+        fac = _MAX_FACTOR if en == 0.0 else min(_MAX_FACTOR, _SAFETY * en**_ERR_EXP)
+        if rejected:
+            fac = min(1.0, fac)
+        return h * fac, True
+    return h * max(_MIN_FACTOR, _SAFETY * en**_ERR_EXP), False
+
+
+@numba.njit(cache=True)
+def _dense_coefficients(K, Q):
+    """The quartic dense output's coefficients of the step (``Q = K^T P``, scipy's RK45)."""
+    for i in range(Q.shape[0]):
+        for c in range(4):
+            s_ = 0.0
+            for q in range(_NS + 1):
+                s_ += K[q, i] * _P[q, c]
+            Q[i, c] = s_
+
+
+@numba.njit(cache=True)
+def _may_fire(g_old, g_new, d_old, d_new, dirs, armed, on):
+    """Whether any enabled event may fire in the step: a sign change towards its side, or a slope that
+    turns (a root pair inside the step) for an armed one."""
+    for k in range(_N_EV):
+        if on[k] and (_candidate(g_old[k], g_new[k], dirs[k], armed[k])
+                      or (_turning(d_old[k], d_new[k], dirs[k]) and armed[k])):
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def _record(hist, hist_n, t, y):
+    """Append the point ``(t, y)`` to ``hist`` while it has room."""
+    if hist_n[0] < hist.shape[0]:
+        hist[hist_n[0], 0] = t
+        hist[hist_n[0], 1:] = y
+        hist_n[0] += 1
+
+
+@numba.njit(cache=True)
 def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_out, info, hist, hist_n, on):
     """Integrate one impact's stage from ``(t0, y0)`` to its first terminal event (module docstring).
 
@@ -309,10 +386,7 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
     kn.derive(P, C)  # the stage's constants, once
     K = np.empty((_NS + 1, n))
     y = y0.copy()
-    y_new = np.empty(n)
-    tmp = np.empty(n)
-    scale = np.empty(n)
-    err = np.empty(n)
+    y_new, tmp, scale, err = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     g_old, g_new, g_tmp = np.empty(_N_EV), np.empty(_N_EV), np.empty(_N_EV)
     d_old, d_new = np.empty(_N_EV), np.empty(_N_EV)
     armed = np.empty(_N_EV, dtype=np.bool_)
@@ -334,11 +408,9 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
         d_old[k] = -d_old[k]
     rejected = False
     steps = 0
-    n_hist = hist.shape[0]
-    if n_hist > 0:
-        hist[0, 0] = t
-        hist[0, 1:] = y
-        hist_n[0] = 1
+    if hist.shape[0] > 0:
+        hist_n[0] = 0
+        _record(hist, hist_n, t, y)
     while True:
         if steps >= max_steps:
             return t, -2, nfev, steps, _KIND_STEPS
@@ -348,72 +420,27 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
         h = min(h_abs, t_bound - t)
         if not (h >= min_step):
             return t, -3, nfev, steps, _KIND_UNDERFLOW
-        # one trial step
-        for s in range(1, _NS):
-            for i in range(n):
-                acc_ = 0.0
-                for q in range(s):
-                    acc_ += _A[s, q] * K[q, i]
-                tmp[i] = y[i] + h * acc_
-            kn.rhs_point(tmp[0], tmp[1], P, C, regime, K[s])
-            if not _finite(K[s]):
-                info[0], info[1], info[2] = t + _C[s] * h, tmp[0], tmp[1]
-                return t, -3, nfev + _NS, steps, _KIND_NONFINITE
-        for i in range(n):
-            acc_ = 0.0
-            for q in range(_NS):
-                acc_ += _B[q] * K[q, i]
-            y_new[i] = y[i] + h * acc_
-        kn.rhs_point(y_new[0], y_new[1], P, C, regime, K[_NS])
+        en = _trial_step(t, y, h, P, C, regime, rtol, atol, K, tmp, y_new, err, scale, info)
         nfev += _NS
-        if not _finite(K[_NS]):
-            info[0], info[1], info[2] = t + h, y_new[0], y_new[1]
+        if en < 0.0:
             return t, -3, nfev, steps, _KIND_NONFINITE
-        # scipy's error norm and step-size rule
-        for i in range(n):
-            e = 0.0
-            for q in range(_NS + 1):
-                e += _E[q] * K[q, i]
-            err[i] = h * e
-            scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
-        en = _rms_scaled(err, scale)
-        if en < 1.0:
-            fac = _MAX_FACTOR if en == 0.0 else min(_MAX_FACTOR, _SAFETY * en**_ERR_EXP)
-            if rejected:
-                fac = min(1.0, fac)
-            h_abs = h * fac
-            rejected = False
-        else:
-            h_abs = h * max(_MIN_FACTOR, _SAFETY * en**_ERR_EXP)
-            rejected = True
+        h_abs, accepted = _next_step(h, en, rejected)
+        rejected = not accepted
+        if not accepted:
             continue
         # accepted: events at the step's end and their slopes
         kn.events_point(y_new[0], y_new[1], P, C, regime, g_new)
         _ev_slopes(y_new, SLOPE_STEP * h, K[_NS], P, C, regime, g_new, tmp, g_tmp, d_new)
         steps += 1
-        search = False
-        for k in range(_N_EV):
-            cand = _candidate(g_old[k], g_new[k], dirs[k], armed[k]) and on[k]
-            if cand or (_turning(d_old[k], d_new[k], dirs[k]) and armed[k] and on[k]):
-                search = True
-        if search:
-            for i in range(n):
-                for c in range(4):
-                    s_ = 0.0
-                    for q in range(_NS + 1):
-                        s_ += K[q, i] * _P[q, c]
-                    Q[i, c] = s_
+        if _may_fire(g_old, g_new, d_old, d_new, dirs, armed, on):
+            _dense_coefficients(K, Q)
             x_min = 4.0 * _EPS * (abs(t) + abs(h)) / abs(h) + 4.0 * _EPS
             x, k_ev = _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y, h, Q, P, C, regime, tmp,
                                    g_tmp, on)  # fmt: skip
             if k_ev >= 0:
                 _dense(x, y, h, Q, y_out)
-                t_ev = t + x * h
-                if hist_n[0] < n_hist:
-                    hist[hist_n[0], 0] = t_ev
-                    hist[hist_n[0], 1:] = y_out
-                    hist_n[0] += 1
-                return t_ev, k_ev, nfev, steps, _KIND_NONE
+                _record(hist, hist_n, t + x * h, y_out)
+                return t + x * h, k_ev, nfev, steps, _KIND_NONE
         for k in range(_N_EV):
             armed[k] = armed[k] or _armed_side(g_new[k], dirs[k])
             d_old[k] = d_new[k]
@@ -422,10 +449,7 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
         y[:] = y_new
         K[0, :] = K[_NS]
         y_out[:] = y
-        if hist_n[0] < n_hist:
-            hist[hist_n[0], 0] = t
-            hist[hist_n[0], 1:] = y
-            hist_n[0] += 1
+        _record(hist, hist_n, t, y)
         if t >= t_bound:
             return t, -1, nfev, steps, _KIND_NONE
 
