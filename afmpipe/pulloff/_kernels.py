@@ -387,6 +387,19 @@ def _parabola_fit(sm, ua, ue, sigma_w):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
+def _add_moments(sums, u, v):  # pragma: no cover - compiled
+    """Add one sample to the least-squares sums ``u^0..4`` and ``v u^0..2`` of a parabola in ``u``."""
+    sums[0] += 1.0
+    sums[1] += u
+    sums[2] += u * u
+    sums[3] += u**3
+    sums[4] += u**4
+    sums[5] += v
+    sums[6] += v * u
+    sums[7] += v * u * u
+
+
+@njit(**_JIT)
 def _hinge_fit(yd, ok, width, first, last, centre, scale, scratch):  # pragma: no cover - compiled
     """A kinked bottom: a line falling to a kink and a parabola rising from it, continuous there,
     the kink at each valid sample of the region in turn, the best by residual sum of squares (the
@@ -399,14 +412,7 @@ def _hinge_fit(yd, ok, width, first, last, centre, scale, scratch):  # pragma: n
         if ok[j] and first <= j <= last:
             u = (j - centre) / scale
             v = yd[j]
-            tot[0] += 1.0
-            tot[1] += u
-            tot[2] += u * u
-            tot[3] += u**3
-            tot[4] += u**4
-            tot[5] += v
-            tot[6] += v * u
-            tot[7] += v * u * u
+            _add_moments(tot, u, v)
             yy += v * v
     left = scratch[8:16]  # the same sums left of the candidate kink
     left[:] = 0.0
@@ -444,14 +450,7 @@ def _hinge_fit(yd, ok, width, first, last, centre, scale, scratch):  # pragma: n
                 best_rss, best = rss, (level, k + dip, 1.0 / schur, rss)
             u = k
             v = yd[j]
-            left[0] += 1.0
-            left[1] += u
-            left[2] += u * u
-            left[3] += u**3
-            left[4] += u**4
-            left[5] += v
-            left[6] += v * u
-            left[7] += v * u * u
+            _add_moments(left, u, v)
     return best
 
 
