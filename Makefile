@@ -42,11 +42,15 @@ browser:
 	    && (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
 	    || echo "chromium not installed (no root or apt): the gallery's browser test will skip"; }
 
+# On every core (pytest-xdist): one worker per core, a test file's tests on one worker so its
+# module-scoped fixtures (stores built by `afmpipe run`) are built once.
+XDIST := -n auto --dist loadfile
+
 test: $(STAMP) browser
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q $(XDIST) -m "not slow"
 
 test-all: $(STAMP) browser
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(XDIST)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
