@@ -10,7 +10,8 @@ import pandas as pd
 
 from ..core.errors import FormatError
 
-__all__ = ["normalize_newlines", "numeric_table", "split_header", "check_line_length", "MAX_LINE_BYTES"]
+__all__ = ["normalize_newlines", "numeric_table", "read_columns", "float_table", "split_header",
+           "check_line_length", "MAX_LINE_BYTES"]
 
 #: The longest line [bytes] a text export may have: a data row of a few numbers is < 200 bytes, the
 #: longest header line of a real export a few kB. A longer line is a file whose line ends are lost
@@ -74,6 +75,47 @@ def split_header(data: bytes, is_table_start) -> tuple[list[str], int, int]:
     return lines, n, len(lines) + 1
 
 
+def read_columns(block: bytes, **options) -> dict:
+    """pandas' C parser on a block of bytes -> {column name: array}, without building a DataFrame.
+
+    ``pandas.read_csv`` pays a fixed ~0.4 ms per call beyond its tokenizer (probing the CPUs for a
+    parallel read that a buffer never gets, then assembling the DataFrame: index, block manager,
+    consolidation), which is most of the time of a small file. With ``iterator=True`` the CPU probe
+    is skipped, and the reader's engine returns the parsed columns directly; the parse itself
+    (tokenizer, type inference, ``comment``, ``names``, ``index_col=False``, its errors and
+    ``ParserWarning``) is the same code. Should a pandas release move the engine, the public
+    ``TextFileReader.read`` is used instead.
+
+    Raises
+    ------
+    ValueError, pandas.errors.ParserError, pandas.errors.EmptyDataError, UnicodeDecodeError, ...
+        What ``pandas.read_csv`` raises on the same bytes and options.
+    """
+    with pd.read_csv(io.BytesIO(block), engine="c", iterator=True, **options) as reader:
+        read = getattr(getattr(reader, "_engine", None), "read", None)
+        if read is not None:
+            try:
+                _, columns, data = read()
+            except StopIteration:  # nothing after an empty first read
+                return {}
+            if isinstance(data, dict) and all(c in data for c in columns):
+                return {c: data[c] for c in columns}
+        frame = reader.read()
+    return {c: frame[c].to_numpy() for c in frame.columns}
+
+
+def float_table(cols: dict, use: list) -> np.ndarray:
+    """Columns ``use`` of :func:`read_columns`' output as one float array (rows x cols); ValueError
+    or TypeError if one of them is not numeric."""
+    arrays = [cols[c] for c in use]
+    out = np.empty((len(arrays[0]) if arrays else 0, len(arrays)))
+    for j, a in enumerate(arrays):
+        if getattr(a, "dtype", np.dtype(object)).kind not in "fiub":
+            raise ValueError(f"column {j} is not numeric")
+        out[:, j] = a
+    return out
+
+
 def numeric_table(
     block: bytes,
     *,
@@ -94,26 +136,23 @@ def numeric_table(
         raise FormatError("no data rows", path=path, line=first_line, hint="the file is truncated")
     try:
         # no usecols/names/dtype: each costs more than reading the whole row and choosing after
-        frame = pd.read_csv(io.BytesIO(block), sep=sep, header=None, decimal=decimal, engine="c",
-                            skip_blank_lines=True)
+        frame = read_columns(block, sep=sep, header=None, decimal=decimal, skip_blank_lines=True)
     except (ValueError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError, OverflowError,
             IndexError) as exc:
         line, what = _locate(block, sep, ncols, decimal, first_line, usecols)
         raise FormatError(what or f"the numeric block cannot be parsed ({exc})", path=path, line=line,
                           hint="the file is damaged or not in the stated format") from None
-    n_have = frame.shape[1]
+    names = list(frame)
+    n_have = len(names)
     cols = list(range(n_have)) if usecols is None else list(usecols)
     bad_width = (ncols is not None and n_have != ncols) or (cols and max(cols) >= n_have)
     arr = None
     if not bad_width:
-        try:  # the happy path: every column numeric (one conversion, no per-column checks)
-            arr = frame.to_numpy(dtype=float)
+        try:  # only the used columns (an unused one may hold text, e.g. a segment column)
+            arr = float_table(frame, [names[c] for c in cols])
+            cols = list(range(len(cols)))
         except (ValueError, TypeError):
-            try:  # an unused column holds text (e.g. a segment column): take the used ones only
-                arr = np.column_stack([frame.iloc[:, c].to_numpy(dtype=float) for c in cols])
-                cols = list(range(len(cols)))
-            except (ValueError, TypeError):
-                arr = None
+            arr = None
     if arr is None:
         line, what = _locate(block, sep, ncols, decimal, first_line, usecols)
         if what is None and bad_width:

@@ -21,7 +21,6 @@ keys are kept as metadata. A CSPM5500 ASCII export is mapped to this format.
 
 from __future__ import annotations
 
-import io
 import math
 import os
 import re
@@ -37,7 +36,7 @@ import pandas as pd
 from ..core.errors import FormatError, MetadataError
 from ..curves import SEGMENTS
 from ._dataset import RawCurve
-from ._text import check_line_length
+from ._text import check_line_length, read_columns
 from ._util import decode_text, guard, parse_quantity, unit_factor
 
 __all__ = ["write_afmtext", "parse_afmtext", "sniff", "MAGIC", "FORMAT"]
@@ -273,25 +272,32 @@ def _bad_row(block: bytes, names: list[str], numeric: list[str], first_line: int
 _CATEGORY_BYTES = 400_000
 
 
-def _parse_frame(block: bytes, names: list[str], sep: str) -> pd.DataFrame:
-    """pandas' C parser on the block; ParserWarning as an error (index_col=False): a row with one
-    field too many is an error, never read shifted by one field nor cut."""
+def _parse_frame(block: bytes, names: list[str], sep: str) -> dict:
+    """pandas' C parser on the block (:func:`~afmpipe.io._text.read_columns`: {name: array});
+    ParserWarning as an error (index_col=False): a row with one field too many is an error, never
+    read shifted by one field nor cut."""
     seg_dtype = {"segment": "category"} if len(block) >= _CATEGORY_BYTES else {"segment": object}
     with warnings.catch_warnings():
         warnings.simplefilter("error", pd.errors.ParserWarning)
-        return pd.read_csv(io.BytesIO(block), sep=sep, header=None, names=names, comment="#", engine="c",
-                           skip_blank_lines=True, dtype=seg_dtype, index_col=False)
+        return read_columns(block, sep=sep, header=None, names=names, comment="#", skip_blank_lines=True,
+                            dtype=seg_dtype, index_col=False)
 
 
 _PARSE_ERRORS = (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, pd.errors.ParserWarning,
                  OverflowError)
 
 
-def _numeric(frame: pd.DataFrame, numeric: list[str]) -> bool:
-    return all(frame[c].dtype.kind in "fiu" for c in numeric)
+def _numeric(frame: dict, numeric: list[str]) -> bool:
+    return all(_kind(frame[c]) in "fiu" for c in numeric)
 
 
-def _frame(block: bytes, names: list[str], numeric: list[str], path, first_line: int) -> pd.DataFrame:
+def _kind(values) -> str:
+    """The dtype kind of a parsed column ("O" for pandas' string and categorical arrays)."""
+    dtype = getattr(values, "dtype", None)
+    return dtype.kind if isinstance(dtype, np.dtype) else "O"
+
+
+def _frame(block: bytes, names: list[str], numeric: list[str], path, first_line: int) -> dict:
     """The block as a frame: first with a single space as the separator (what the writer writes;
     the C parser's fast path), and where that does not fit (tabs, runs of spaces, a bad row) with
     any whitespace, whose failure is then located by line."""
@@ -323,21 +329,21 @@ def _read_block(block: bytes, names: list[str], path, first_line: int) -> dict[s
     """
     numeric = [c for c in names if c != "segment"]
     frame = _frame(block, names, numeric, path, first_line)
-    if len(frame) == 0:
+    if len(frame.get("segment", ())) == 0:
         raise FormatError("no data rows after the header", path=path, line=first_line,
                           hint="the file is truncated; re-export it")
     out: dict[str, np.ndarray] = {}
     for c in numeric:
         col = frame[c]
-        if col.dtype.kind not in "fiu":
+        if _kind(col) not in "fiu":
             line, what = _bad_row(block, names, numeric, first_line)
             raise FormatError(what, path=path, line=line)
-        out[c] = col.to_numpy(dtype=np.float64)
+        out[c] = np.asarray(col, dtype=np.float64)
     col = frame["segment"]
-    if isinstance(col.dtype, pd.CategoricalDtype):  # the parser built the categories itself
-        codes, words = col.cat.codes.to_numpy(), col.cat.categories
+    if isinstance(col, pd.Categorical):  # the parser built the categories itself
+        codes, words = np.asarray(col.codes), col.categories
     else:
-        codes, words = pd.factorize(col.to_numpy(), use_na_sentinel=True)
+        codes, words = pd.factorize(np.asarray(col, dtype=object), use_na_sentinel=True)
     if (codes < 0).any():  # a short row: pandas filled the segment with NaN
         line, what = _bad_row(block, names, numeric, first_line)
         raise FormatError(what, path=path, line=line)

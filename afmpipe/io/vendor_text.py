@@ -20,7 +20,14 @@ import numpy as np
 
 from ..core.errors import FormatError, MetadataError
 from ._dataset import RawCurve
-from ._text import check_line_length, normalize_newlines, numeric_table, split_header
+from ._text import (
+    check_line_length,
+    float_table,
+    normalize_newlines,
+    numeric_table,
+    read_columns,
+    split_header,
+)
 from ._util import check_zip_members, decode_text, guard, looks_like_jpk, parse_quantity, unit_factor
 
 __all__ = [
@@ -97,8 +104,6 @@ def _jpk_tables_in_one_pass(data: bytes, blocks: list[dict]) -> dict[int, np.nda
     each segment's rows are split off by its line count. Any doubt (blank lines, rows that do not
     add up, text) returns {} and the segments are read one by one with line-precise errors.
     """
-    import io
-
     import pandas as pd
 
     if not blocks:
@@ -109,9 +114,9 @@ def _jpk_tables_in_one_pass(data: bytes, blocks: list[dict]) -> dict[int, np.nda
     try:
         with warnings.catch_warnings():  # a row wider than its segment's columns: read one by one
             warnings.simplefilter("error", pd.errors.ParserWarning)
-            frame = pd.read_csv(io.BytesIO(data), sep=" ", header=None, comment="#", engine="c",
-                                names=list(range(max(widths))), skip_blank_lines=True, index_col=False)
-        table = frame.to_numpy(dtype=float)
+            frame = read_columns(data, sep=" ", header=None, comment="#", names=list(range(max(widths))),
+                                 skip_blank_lines=True, index_col=False)
+        table = float_table(frame, list(frame))
     except (ValueError, TypeError, pd.errors.ParserError, pd.errors.EmptyDataError, pd.errors.ParserWarning,
             UnicodeDecodeError, OverflowError):
         return {}
