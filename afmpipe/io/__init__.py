@@ -14,6 +14,7 @@ With ``format = "auto"`` the first reader whose sniff accepts the content wins, 
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import os
@@ -73,7 +74,7 @@ class Reader:
     needs_bytes: bool = True
 
     def _mod(self):
-        return importlib.import_module(self.module, __name__)
+        return _module(self.module)
 
     def sniff(self, head: bytes, suffix: str) -> bool:
         """True if the content looks like this format."""
@@ -86,6 +87,13 @@ class Reader:
     def parse(self) -> Callable[..., list[RawCurve]]:
         """The parse function."""
         return getattr(self._mod(), self.parse_name)
+
+
+@functools.cache
+def _module(name: str):
+    """A reader module, imported on first use (``import_module`` costs a few us on every call, and
+    ``auto`` asks several readers' sniffers about every file)."""
+    return importlib.import_module(name, __name__)
 
 
 #: name -> Reader, in the order ``auto`` tries them.

@@ -157,6 +157,7 @@ class _Table:
     grid_y: np.ndarray
     meta: np.ndarray
     quality: np.ndarray
+    factor: np.ndarray
 
     @classmethod
     def allocate(cls, lengths: np.ndarray) -> _Table:
@@ -173,6 +174,7 @@ class _Table:
             grid_i=np.full(n_curve, -1, dtype=np.int64), grid_j=np.full(n_curve, -1, dtype=np.int64),
             grid_x=np.full(n_curve, np.nan), grid_y=np.full(n_curve, np.nan),
             meta=np.empty(n_curve, dtype=object), quality=np.zeros(n_curve, dtype=np.uint16),
+            factor=np.empty(n_curve),
         )
 
 
@@ -221,8 +223,19 @@ def _has_gap(height: np.ndarray, defl: np.ndarray, seg: np.ndarray) -> bool:
     if not (np.isfinite(h).all() and np.isfinite(d).all()):
         return True
     step = np.abs(np.diff(h))
-    typical = float(np.median(step))
+    typical = _median(step)
     return typical > 0 and float(step.max()) > GAP_FACTOR * typical
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a finite 1-d array, by one partition (np.median's generic path costs ~50 us
+    a call, more than the rest of a small curve's checks)."""
+    n = x.size
+    half = n // 2
+    if n % 2:
+        return float(np.partition(x, half)[half])
+    part = np.partition(x, (half - 1, half))
+    return 0.5 * (float(part[half - 1]) + float(part[half]))
 
 
 class _Findings:
@@ -264,9 +277,9 @@ def _force_factor_of(raw_unit: str, k: float, s: float) -> float:
     return float(force_factor(np.array([raw_unit]), np.array([k]), np.array([s]))[0])
 
 
-def _plausible(c: RawCurve, k: float, s: float, path: str, findings: _Findings) -> None:
+def _plausible(c: RawCurve, k: float, s: float, path: str, findings: _Findings) -> float:
     """The curve against :mod:`afmpipe.core.plausibility`: raise for an impossible value, note unusual
-    ones in ``findings``."""
+    ones in ``findings``. Returns its force factor (newtons per raw unit, NaN if uncalibrated)."""
     i = c.index_in_file
     where = {"path": path}
 
@@ -297,6 +310,7 @@ def _plausible(c: RawCurve, k: float, s: float, path: str, findings: _Findings) 
     if c.time is not None and np.isfinite(c.time).sum() > 1:
         t = c.time[np.isfinite(c.time)]
         check("curve_duration", float(t.max() - t.min()), "time")
+    return factor
 
 
 def _manifest_time(group) -> datetime | None:
@@ -371,7 +385,7 @@ def _tabulate(raws: Sequence[RawCurve], lengths: np.ndarray, path: str, session,
         if c.time is not None:
             t.tm[rows] = c.time
         t.k[i], t.k_src[i], t.s[i], t.s_src[i] = _calibrate(c, probe, path)
-        _plausible(c, t.k[i], t.s[i], path, findings)
+        t.factor[i] = _plausible(c, t.k[i], t.s[i], path, findings)
         t.acquired[i] = _acquired(c, group, path, findings, tz, offset)
         if _has_gap(t.height[rows], t.defl[rows], t.seg[rows]):
             t.quality[i] |= QUALITY_FLAGS["data_gap"]
@@ -395,8 +409,8 @@ def _tabulate(raws: Sequence[RawCurve], lengths: np.ndarray, path: str, session,
 def _variables(t: _Table, *, name: str, fmt: str, sha256: str) -> dict[str, xr.Variable]:
     """The Dataset's variables (force calibrated from the raw deflection)."""
     n_curve = len(t.lengths)
-    factor = force_factor(t.raw_unit.astype(str), t.k, t.s)
-    force = t.defl * np.repeat(factor, t.lengths)
+    # the factor of each curve as _plausible took it (afmpipe.curves.force_factor, one curve at a time)
+    force = t.defl * (t.factor[0] if n_curve == 1 else np.repeat(t.factor, t.lengths))
     cs = ("sample",)
 
     def V(dims, data, attrs=None) -> xr.Variable:  # xr.Variable without its checks
