@@ -10,8 +10,8 @@ import pandas as pd
 
 from ..core.errors import FormatError
 
-__all__ = ["normalize_newlines", "numeric_table", "read_columns", "float_table", "split_header",
-           "check_line_length", "MAX_LINE_BYTES"]
+__all__ = ["normalize_newlines", "line_ends", "has_lone_cr", "numeric_table", "read_columns", "float_table",
+           "split_header", "check_line_length", "MAX_LINE_BYTES"]
 
 #: The longest line [bytes] a text export may have: a data row of a few numbers is < 200 bytes, the
 #: longest header line of a real export a few kB. A longer line is a file whose line ends are lost
@@ -25,9 +25,24 @@ def normalize_newlines(data: bytes) -> bytes:
     Pure CRLF files are returned as they are (every reader strips the CR of its lines and pandas reads
     CRLF natively), which saves two passes over the file.
     """
-    if b"\r" not in data or data.count(b"\r") == data.count(b"\n"):
+    if not has_lone_cr(data):
         return data
     return data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+
+
+def line_ends(data: bytes) -> np.ndarray:
+    """Byte offsets of every LF of ``data`` (one vectorised pass; ``bytes.count`` per block is ~2x
+    slower and was paid once per question asked of the text)."""
+    return np.flatnonzero(np.frombuffer(data, dtype=np.uint8) == 10)
+
+
+def has_lone_cr(data: bytes, lf: np.ndarray | None = None) -> bool:
+    """Whether ``data`` has CRs other than those of CRLF pairs (as many CRs as LFs counts as pure
+    CRLF). ``lf``: :func:`line_ends` of ``data``, if known."""
+    if b"\r" not in data:
+        return False
+    n_lf = line_ends(data).size if lf is None else lf.size
+    return int(np.count_nonzero(np.frombuffer(data, dtype=np.uint8) == 13)) != n_lf
 
 
 def check_line_length(data: bytes, path, limit: int = MAX_LINE_BYTES, *, cr: bool = False) -> None:

@@ -23,6 +23,8 @@ from ._dataset import RawCurve
 from ._text import (
     check_line_length,
     float_table,
+    has_lone_cr,
+    line_ends,
     normalize_newlines,
     numeric_table,
     read_columns,
@@ -141,12 +143,13 @@ _JPK_HEIGHTS = ("height", "measuredHeight", "smoothedMeasuredHeight")
 _JPK_SEGMENT_CODES = {"extend": 0, "approach": 0, "pause": 1, "retract": 2}
 
 
-def _jpk_blocks(data: bytes, path) -> list[dict]:
+def _jpk_blocks(data: bytes, path, lf: np.ndarray) -> list[dict]:
     """The export cut into blocks: '#' header lines, then numeric rows up to the next header line.
 
     Each block is ``{"header": {key: (value, line)}, "rows": (bytes, first line), "n_lines": int}``;
     a segment's header holds the keys that came before it (each segment repeats the curve's header;
-    ``columns``, ``units``, ``segment``, ``segmentIndex`` are the segment's own).
+    ``columns``, ``units``, ``segment``, ``segmentIndex`` are the segment's own). ``lf``: the
+    offsets of the LFs of ``data`` (:func:`~afmpipe.io._text.line_ends`), which count each block's lines.
     """
     blocks: list[dict] = []
     hdr: dict[str, tuple[str, int]] = {}
@@ -172,7 +175,7 @@ def _jpk_blocks(data: bytes, path) -> list[dict]:
         block_end = n if nxt < 0 else nxt
         if "segmentIndex" not in hdr and "columns" not in hdr:
             raise FormatError("data rows before any '# columns:' header", path=path, line=lineno)
-        n_lines = data.count(b"\n", pos, block_end)
+        n_lines = int(np.searchsorted(lf, block_end) - np.searchsorted(lf, pos))  # LFs in [pos, end)
         blocks.append({"header": hdr, "rows": (data[pos:block_end], lineno), "n_lines": n_lines})
         lineno += n_lines - 1
         hdr = {k: v for k, v in hdr.items() if k not in ("columns", "units", "segment", "segmentIndex")}
@@ -323,9 +326,11 @@ def parse_jpk_text(path, data: bytes | None = None, group=None, *, session=None)
     Several curves (``# index:`` blocks) give several curves.
     """
     data = _bytes(path, data)
-    if b"\r" in data and data.count(b"\r") != data.count(b"\n"):
+    lf = line_ends(data)
+    if has_lone_cr(data, lf):
         data = normalize_newlines(data)  # lone CRs; CRLF alone is handled as it is (stripped per line)
-    blocks = _jpk_blocks(data, path)
+        lf = line_ends(data)
+    blocks = _jpk_blocks(data, path, lf)
     curves = _jpk_curves(blocks)
     tables = _jpk_tables_in_one_pass(data, blocks)
     return [_jpk_curve(c, ci, tables, path, group) for ci, c in enumerate(curves)]
