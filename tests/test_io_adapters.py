@@ -161,3 +161,52 @@ def test_damaged_hdf5_chunk_names_the_column(real_data, tmp_path):
         read_curves(p)
     assert "'force' data cannot be read" in e.value.message
     assert not getattr(e.value, "unexpected", False)
+
+
+@pytest.mark.parametrize("name, lacks", [
+    ("fmt-jpk-fd_single-modified_2023.jpk-force", {"spring constant"}),
+    ("fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force",
+     {"spring constant", "sensitivity"}),
+    ("fmt-jpk-fd_spot3-0192.jpk-force", set()),
+])
+def test_fill_mode_loads_a_jpk_file_once(real_data, monkeypatch, name, lacks):
+    """The calibration a JPK archive lacks is seen in its properties, so afmformats is called once with
+    the manifest's values (not a failing load first); a file with its calibration gets no override."""
+    import afmpipe.io.afmformats_adapter as adapter
+
+    calls = []
+    real = adapter._load
+    monkeypatch.setattr(adapter, "_load", lambda p, o: calls.append(dict(o)) or real(p, o))
+    ds = read_curves(real_data / "afm" / name, None, K)
+    manifest = {"spring constant": 0.1, "sensitivity": 50e-9}
+    assert calls == [{key: manifest[key] for key in sorted(lacks)}]
+    assert set(ds.spring_constant_source.values) == {"manifest" if "spring constant" in lacks else "file"}
+    assert set(ds.sensitivity_source.values) == {"manifest" if "sensitivity" in lacks else "file"}
+
+
+def test_jpk_without_calibration_and_no_manifest_value_names_the_key(real_data):
+    """The early hand-over only passes values the manifest has: a key it lacks is still an error."""
+    p = real_data / "afm" / "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force"
+    half = SimpleNamespace(probe=SimpleNamespace(spring_constant=0.1, deflection_sensitivity=None,
+                                                 calibration="fill"))
+    with pytest.raises(MetadataError) as e:
+        read_curves(p, None, half)
+    assert e.value.key == "probe.deflection_sensitivity"
+
+
+def test_hdf5_declaring_a_huge_dataset_is_refused_from_its_header(tmp_path):
+    """An unwritten chunked dataset declares 1.6 GB in a file of a few kB: refused before afmformats
+    reads anything (the sizes come from the datasets' headers)."""
+    import h5py
+
+    p = tmp_path / "declared.h5"
+    with h5py.File(p, "w") as h5:
+        h5.attrs["software"] = "afmformats"
+        h5.attrs["software version"] = "0.13.3"
+        g = h5.create_group("0")
+        g.attrs["imaging mode"] = "force-distance"
+        g.create_dataset("force", shape=(200_000_000,), dtype="f8", chunks=(1024,))
+    assert p.stat().st_size < 100_000
+    with pytest.raises(FormatError) as e:
+        read_curves(p, None, K)
+    assert "0/force declares 1600000000 bytes" in e.value.message and "bomb" in e.value.message

@@ -26,6 +26,8 @@ import contextlib
 import logging
 import re
 import zipfile
+import zlib
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
@@ -161,31 +163,78 @@ def _ibw_split(path: Path, n: int) -> np.ndarray | None:
     return seg
 
 
-def _jpk_time_stamps(path: Path) -> dict[int, datetime]:
-    """index -> tz-aware start time of each curve in a JPK archive (segment 0's time stamp)."""
-    out: dict[int, datetime] = {}
+_SEGMENT0 = re.compile(r"(?:index/(\d+)/)?segments/0/segment-header\.properties")
+_TIME_STAMP = re.compile(r"^force-segment-header\.time-stamp=(.+)$", re.M)
+#: The properties afmformats takes a JPK curve's calibration from (its primary metadata recipe:
+#: ``channel.vDeflection.conversion-set.conversion.<force|distance>.scaling.multiplier``, written in a
+#: segment's header or, through the ``lcd-info`` indirection, in ``shared-data/header.properties``).
+_CALIBRATION_PROPERTIES = {
+    "spring constant": b"conversion-set.conversion.force.scaling.multiplier",
+    "sensitivity": b"conversion-set.conversion.distance.scaling.multiplier",
+}
+#: Where afmformats gathers the first curve's properties from (besides its segment headers).
+_GENERAL_PROPERTIES = ("header.properties", "shared-data/header.properties", "index/0/header.properties")
+
+
+@dataclass
+class _JpkArchive:
+    """What the adapter reads from a JPK archive itself, in one opening of the zip.
+
+    Attributes
+    ----------
+    stamps
+        index -> tz-aware start time of each curve (segment 0's time stamp).
+    lacks
+        afmformats' calibration keys (``"spring constant"``, ``"sensitivity"``) that no properties
+        file of the first curve holds: afmformats would fail on them (it names a missing key only by
+        failing the whole load), so the manifest's values are handed over at once.
+    """
+
+    stamps: dict[int, datetime]
+    lacks: frozenset[str]
+
+
+def _stamp(text: str) -> datetime | None:
+    """A segment header's ``force-segment-header.time-stamp`` as a tz-aware datetime."""
+    t = _TIME_STAMP.search(text)
+    if not t:
+        return None
+    stamp = t.group(1).strip().replace("\\:", ":")
+    for fmt in ("%Y-%m-%d %H:%M:%S.%f %z", "%Y-%m-%d %H:%M:%S %z"):
+        try:
+            return datetime.strptime(stamp, fmt)
+        except ValueError:
+            continue
+    return None
+
+
+def _read_jpk_archive(zf: zipfile.ZipFile, names: list[str]) -> _JpkArchive:
+    """Time stamps and absent calibration keys from the archive's properties files (their reading
+    guarded already by :func:`check_zip_members`). A member that cannot be read gives no stamps
+    and assumes nothing absent (afmformats then says what is wrong)."""
+    stamps: dict[int, datetime] = {}
+    first: tuple[int, bytes] | None = None  # the segment-0 header of the lowest index
     try:
-        with zipfile.ZipFile(path) as zf:
-            for name in zf.namelist():
-                m = re.fullmatch(r"(?:index/(\d+)/)?segments/0/segment-header\.properties", name)
-                if not m:
-                    continue
-                text = zf.read(name).decode("latin-1")
-                t = re.search(r"^force-segment-header\.time-stamp=(.+)$", text, re.M)
-                if not t:
-                    continue
-                stamp = t.group(1).strip().replace("\\:", ":")
-                try:
-                    when = datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S.%f %z")
-                except ValueError:
-                    try:
-                        when = datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S %z")
-                    except ValueError:
-                        continue
-                out[int(m.group(1) or 0)] = when
-    except (zipfile.BadZipFile, OSError, KeyError):
-        return {}
-    return out
+        for name in names:
+            m = _SEGMENT0.fullmatch(name)
+            if not m:
+                continue
+            raw = zf.read(name)
+            index = int(m.group(1) or 0)
+            if first is None or index < first[0]:
+                first = (index, raw)
+            when = _stamp(raw.decode("latin-1"))
+            if when is not None:
+                stamps[index] = when
+        if first is None:
+            return _JpkArchive(stamps, frozenset())
+        texts = [first[1]] + [zf.read(n) for n in _GENERAL_PROPERTIES if n in names]
+    except (zipfile.BadZipFile, OSError, KeyError, EOFError, RuntimeError, NotImplementedError, ValueError,
+            zlib.error):
+        return _JpkArchive({}, frozenset())
+    lacks = frozenset(key for key, prop in _CALIBRATION_PROPERTIES.items()
+                      if not any(prop in text for text in texts))
+    return _JpkArchive(stamps, lacks)
 
 
 def _naive_time(meta: dict) -> datetime | None:
@@ -213,28 +262,34 @@ def _check_si(values: np.ndarray, name: str, limit: float, unit: str, path: Path
 def _check_hdf5_sizes(path: Path) -> None:
     """Refuse an HDF5 "bomb" before afmformats reads whole datasets into memory: a dataset declaring
     more than ZIP_MAX_MEMBER bytes, or (above 1 MiB) over ZIP_MAX_RATIO times the file's size (unwritten
-    chunks of a huge dataset cost nothing on disk)."""
+    chunks of a huge dataset cost nothing on disk). The declared sizes come from the datasets' headers
+    through h5py's low-level API (a third of the cost of ``File.visititems``, which builds an object
+    per member); no data is read."""
     import h5py
 
     size = max(path.stat().st_size, 1)
     big: list[tuple[int, str]] = []
-
-    def visit(name, obj):
-        if isinstance(obj, h5py.Dataset):
-            big.append((int(obj.size) * obj.dtype.itemsize, name))
-
     try:
-        with h5py.File(path, "r") as h5:
-            h5.visititems(visit)
+        fid = h5py.h5f.open(str(path).encode(), h5py.h5f.ACC_RDONLY)
     except (OSError, ValueError, KeyError, RuntimeError):
         return  # not readable as HDF5: afmformats says so
+    try:
+        def visit(name: bytes, info) -> None:
+            if info.type == h5py.h5o.TYPE_DATASET:
+                ds = h5py.h5d.open(fid, name)
+                nbytes = int(ds.get_space().get_simple_extent_npoints()) * int(ds.get_type().get_size())
+                big.append((nbytes, name.decode("utf-8", "replace")))
+
+        h5py.h5o.visit(fid, visit, info=True)
+    except (OSError, ValueError, KeyError, RuntimeError):
+        return
+    finally:
+        fid.close()
     for nbytes, name in sorted(big, reverse=True)[:1]:
         if nbytes > ZIP_MAX_MEMBER or (nbytes > (1 << 20) and nbytes / size > ZIP_MAX_RATIO):
             raise FormatError(f"dataset {name} declares {nbytes} bytes in a {size}-byte file: refused as a "
                               "decompression bomb or a damaged file", path=path,
                               hint="re-export the file")
-
-
 
 
 def _is_jpk_archive(path: Path) -> bool:
@@ -282,42 +337,51 @@ def _check_ibw_sizes(path: Path) -> None:
                           hint="the file is damaged or truncated; re-export it")
 
 
-def _check_container(path: Path) -> None:
+def _check_container(path: Path, is_jpk: bool) -> _JpkArchive | None:
     """Refuse what afmformats would read whole into memory: a JPK archive declaring GBs (a zip
     bomb) or without its ``header.properties``, an HDF5 file declaring huge datasets, an Igor wave
-    declaring sections larger than itself."""
-    if _is_jpk_archive(path):
+    declaring sections larger than itself. For a JPK archive, what it holds of its own
+    (:class:`_JpkArchive`), read in the same opening of the zip."""
+    if is_jpk:
         try:
             with zipfile.ZipFile(path) as zf:
                 check_zip_members(zf.infolist(), path)
-                has_header = "header.properties" in zf.namelist()
+                names = zf.namelist()
+                if "header.properties" not in names:
+                    raise FormatError("the JPK archive has no header.properties (its metadata)", path=path,
+                                      hint="the file is incomplete or not a JPK export; re-export it")
+                return _read_jpk_archive(zf, names)
         except (zipfile.BadZipFile, OSError, ValueError) as exc:
             raise FormatError(f"not a readable zip archive ({exc})", path=path,
                               hint="a JPK file is a zip archive; check that it is complete") from None
-        if not has_header:
-            raise FormatError("the JPK archive has no header.properties (its metadata)", path=path,
-                              hint="the file is incomplete or not a JPK export; re-export it")
     with open(path, "rb") as fh:
         head = fh.read(8)
     if sniff_hdf5(head, ""):
         _check_hdf5_sizes(path)
     elif sniff_ibw(head, path.suffix.lower()):
         _check_ibw_sizes(path)
+    return None
 
 
-def _load_calibrated(path: Path, probe, is_jpk: bool) -> tuple[list, dict]:
+def _load_calibrated(path: Path, probe, jpk: _JpkArchive | None) -> tuple[list, dict]:
     """afmformats' curves, with the manifest's spring constant / sensitivity handed over where the
     file lacks them (or, for JPK with ``calibration = "override"``, at once). Returns (items, the
-    values handed over)."""
+    values handed over).
+
+    A JPK archive whose properties hold no calibration (``jpk.lacks``) gets the manifest's values at
+    once: afmformats would fail on it and be called again with them (a second full load, most of
+    which is parsing the properties). Any other missing key is found as before, by afmformats failing."""
     manifest = {
         "spring constant": getattr(probe, "spring_constant", None),
         "sensitivity": getattr(probe, "deflection_sensitivity", None),
     }
     override: dict = {}
-    if is_jpk and getattr(probe, "calibration", "fill") == "override":
+    if jpk is not None and getattr(probe, "calibration", "fill") == "override":
         # the manifest wins anyway: hand its values to afmformats at once instead of letting a file
         # without them fail first (a second full load); the ibw loader refuses overrides
         override = {key: float(v) for key, v in manifest.items() if v is not None}
+    elif jpk is not None:
+        override = {key: float(manifest[key]) for key in sorted(jpk.lacks) if manifest.get(key) is not None}
     try:
         items = _load(path, override)
     except _Missing as missing:
@@ -440,12 +504,12 @@ def parse_afmformats(path, data: bytes | None = None, group=None, *, session=Non
     [afmformats] (the loaders and their SI column names).
     """
     path = Path(path)
-    _check_container(path)
     is_jpk = _is_jpk_archive(path)
+    jpk = _check_container(path, is_jpk)
     with _as_jpk_name(path, is_jpk) as readable:
         try:
-            items, override = _load_calibrated(readable, getattr(session, "probe", None), is_jpk)
-            stamps = _jpk_time_stamps(path) if is_jpk else {}
+            items, override = _load_calibrated(readable, getattr(session, "probe", None), jpk)
+            stamps = jpk.stamps if jpk is not None else {}
             return [_raw_curve(item, i, path, override, stamps) for i, item in enumerate(items)]
         finally:
             _release_archive(readable)
