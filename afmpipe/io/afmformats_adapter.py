@@ -132,6 +132,20 @@ class _Missing(Exception):
         self.keys = keys
 
 
+def _note_value(raw: bytes, key: bytes) -> str | None:
+    """The value of the first ``key:value`` line of a wave note in ``raw`` (the key at the start of
+    the bytes or after a CR/LF), by literal search: a regex starting with ``(?:^|[\r\n])`` has no
+    literal prefix to skip by and tried every byte of the wave (~2 ms a key on a 42 kB file)."""
+    at = raw.find(key + b":")
+    while at > 0 and raw[at - 1] not in (10, 13):
+        at = raw.find(key + b":", at + 1)
+    if at < 0:
+        return None
+    start = at + len(key) + 1
+    ends = [i for i in (raw.find(b"\r", start), raw.find(b"\n", start)) if i >= 0]
+    return raw[start:min(ends, default=len(raw))].decode("latin-1").strip()
+
+
 def _ibw_split(path: Path, n: int) -> np.ndarray | None:
     """Segment codes from the .ibw note's ``Indexes`` and ``Direction`` (None if absent)."""
     # The wave note is plain text (``key:value`` lines separated by CR) stored after the data;
@@ -140,9 +154,9 @@ def _ibw_split(path: Path, n: int) -> np.ndarray | None:
         raw = fh.read()
     fields = {}
     for key in ("Indexes", "Direction"):
-        m = re.search(rb"(?:^|[\r\n])" + key.encode() + rb":([^\r\n]*)", raw)
-        if m:
-            fields[key] = m.group(1).decode("latin-1").strip()
+        value = _note_value(raw, key.encode())
+        if value is not None:
+            fields[key] = value
     if "Indexes" not in fields or "Direction" not in fields:
         return None
     try:
