@@ -10,8 +10,8 @@ import pandas as pd
 
 from ..core.errors import FormatError
 
-__all__ = ["normalize_newlines", "line_ends", "has_lone_cr", "numeric_table", "read_columns", "float_table",
-           "split_header", "check_line_length", "MAX_LINE_BYTES"]
+__all__ = ["normalize_newlines", "as_bytes_array", "count_byte", "has_lone_cr", "numeric_table",
+           "read_columns", "float_table", "split_header", "check_line_length", "MAX_LINE_BYTES"]
 
 #: The longest line [bytes] a text export may have: a data row of a few numbers is < 200 bytes, the
 #: longest header line of a real export a few kB. A longer line is a file whose line ends are lost
@@ -30,19 +30,24 @@ def normalize_newlines(data: bytes) -> bytes:
     return data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
 
 
-def line_ends(data: bytes) -> np.ndarray:
-    """Byte offsets of every LF of ``data`` (one vectorised pass; ``bytes.count`` per block is ~2x
-    slower and was paid once per question asked of the text)."""
-    return np.flatnonzero(np.frombuffer(data, dtype=np.uint8) == 10)
+def as_bytes_array(data: bytes) -> np.ndarray:
+    """The bytes as a read-only uint8 array (no copy): ``np.count_nonzero(a[i:j] == 10)`` counts the
+    LFs of a range ~5x faster than ``bytes.count``."""
+    return np.frombuffer(data, dtype=np.uint8)
 
 
-def has_lone_cr(data: bytes, lf: np.ndarray | None = None) -> bool:
+def count_byte(a: np.ndarray, byte: int, start: int = 0, stop: int | None = None) -> int:
+    """How many times ``byte`` occurs in ``a[start:stop]`` (:func:`as_bytes_array`)."""
+    return int(np.count_nonzero(a[start:stop] == byte))
+
+
+def has_lone_cr(data: bytes, a: np.ndarray | None = None) -> bool:
     """Whether ``data`` has CRs other than those of CRLF pairs (as many CRs as LFs counts as pure
-    CRLF). ``lf``: :func:`line_ends` of ``data``, if known."""
+    CRLF). ``a``: :func:`as_bytes_array` of ``data``, if made already."""
     if b"\r" not in data:
         return False
-    n_lf = line_ends(data).size if lf is None else lf.size
-    return int(np.count_nonzero(np.frombuffer(data, dtype=np.uint8) == 13)) != n_lf
+    a = as_bytes_array(data) if a is None else a
+    return count_byte(a, 13) != count_byte(a, 10)
 
 
 def check_line_length(data: bytes, path, limit: int = MAX_LINE_BYTES, *, cr: bool = False) -> None:

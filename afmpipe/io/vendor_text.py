@@ -21,10 +21,11 @@ import numpy as np
 from ..core.errors import FormatError, MetadataError
 from ._dataset import RawCurve
 from ._text import (
+    as_bytes_array,
     check_line_length,
+    count_byte,
     float_table,
     has_lone_cr,
-    line_ends,
     normalize_newlines,
     numeric_table,
     read_columns,
@@ -143,13 +144,13 @@ _JPK_HEIGHTS = ("height", "measuredHeight", "smoothedMeasuredHeight")
 _JPK_SEGMENT_CODES = {"extend": 0, "approach": 0, "pause": 1, "retract": 2}
 
 
-def _jpk_blocks(data: bytes, path, lf: np.ndarray) -> list[dict]:
+def _jpk_blocks(data: bytes, path, a: np.ndarray) -> list[dict]:
     """The export cut into blocks: '#' header lines, then numeric rows up to the next header line.
 
     Each block is ``{"header": {key: (value, line)}, "rows": (bytes, first line), "n_lines": int}``;
     a segment's header holds the keys that came before it (each segment repeats the curve's header;
-    ``columns``, ``units``, ``segment``, ``segmentIndex`` are the segment's own). ``lf``: the
-    offsets of the LFs of ``data`` (:func:`~afmpipe.io._text.line_ends`), which count each block's lines.
+    ``columns``, ``units``, ``segment``, ``segmentIndex`` are the segment's own). ``a``: ``data`` as
+    a uint8 array (:func:`~afmpipe.io._text.as_bytes_array`), which counts each block's lines.
     """
     blocks: list[dict] = []
     hdr: dict[str, tuple[str, int]] = {}
@@ -175,7 +176,7 @@ def _jpk_blocks(data: bytes, path, lf: np.ndarray) -> list[dict]:
         block_end = n if nxt < 0 else nxt
         if "segmentIndex" not in hdr and "columns" not in hdr:
             raise FormatError("data rows before any '# columns:' header", path=path, line=lineno)
-        n_lines = int(np.searchsorted(lf, block_end) - np.searchsorted(lf, pos))  # LFs in [pos, end)
+        n_lines = count_byte(a, 10, pos, block_end)
         blocks.append({"header": hdr, "rows": (data[pos:block_end], lineno), "n_lines": n_lines})
         lineno += n_lines - 1
         hdr = {k: v for k, v in hdr.items() if k not in ("columns", "units", "segment", "segmentIndex")}
@@ -326,11 +327,9 @@ def parse_jpk_text(path, data: bytes | None = None, group=None, *, session=None)
     Several curves (``# index:`` blocks) give several curves.
     """
     data = _bytes(path, data)
-    lf = line_ends(data)
-    if has_lone_cr(data, lf):
+    if has_lone_cr(data, as_bytes_array(data)):
         data = normalize_newlines(data)  # lone CRs; CRLF alone is handled as it is (stripped per line)
-        lf = line_ends(data)
-    blocks = _jpk_blocks(data, path, lf)
+    blocks = _jpk_blocks(data, path, as_bytes_array(data))
     curves = _jpk_curves(blocks)
     tables = _jpk_tables_in_one_pass(data, blocks)
     return [_jpk_curve(c, ci, tables, path, group) for ci, c in enumerate(curves)]
