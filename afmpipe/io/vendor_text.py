@@ -20,7 +20,17 @@ import numpy as np
 
 from ..core.errors import FormatError, MetadataError
 from ._dataset import RawCurve
-from ._text import check_line_length, normalize_newlines, numeric_table, split_header
+from ._text import (
+    as_bytes_array,
+    check_line_length,
+    count_byte,
+    float_table,
+    has_lone_cr,
+    normalize_newlines,
+    numeric_table,
+    read_columns,
+    split_header,
+)
 from ._util import check_zip_members, decode_text, guard, looks_like_jpk, parse_quantity, unit_factor
 
 __all__ = [
@@ -97,8 +107,6 @@ def _jpk_tables_in_one_pass(data: bytes, blocks: list[dict]) -> dict[int, np.nda
     each segment's rows are split off by its line count. Any doubt (blank lines, rows that do not
     add up, text) returns {} and the segments are read one by one with line-precise errors.
     """
-    import io
-
     import pandas as pd
 
     if not blocks:
@@ -109,9 +117,9 @@ def _jpk_tables_in_one_pass(data: bytes, blocks: list[dict]) -> dict[int, np.nda
     try:
         with warnings.catch_warnings():  # a row wider than its segment's columns: read one by one
             warnings.simplefilter("error", pd.errors.ParserWarning)
-            frame = pd.read_csv(io.BytesIO(data), sep=" ", header=None, comment="#", engine="c",
-                                names=list(range(max(widths))), skip_blank_lines=True, index_col=False)
-        table = frame.to_numpy(dtype=float)
+            frame = read_columns(data, sep=" ", header=None, comment="#", names=list(range(max(widths))),
+                                 skip_blank_lines=True, index_col=False)
+        table = float_table(frame, list(frame))
     except (ValueError, TypeError, pd.errors.ParserError, pd.errors.EmptyDataError, pd.errors.ParserWarning,
             UnicodeDecodeError, OverflowError):
         return {}
@@ -136,12 +144,13 @@ _JPK_HEIGHTS = ("height", "measuredHeight", "smoothedMeasuredHeight")
 _JPK_SEGMENT_CODES = {"extend": 0, "approach": 0, "pause": 1, "retract": 2}
 
 
-def _jpk_blocks(data: bytes, path) -> list[dict]:
+def _jpk_blocks(data: bytes, path, a: np.ndarray) -> list[dict]:
     """The export cut into blocks: '#' header lines, then numeric rows up to the next header line.
 
     Each block is ``{"header": {key: (value, line)}, "rows": (bytes, first line), "n_lines": int}``;
     a segment's header holds the keys that came before it (each segment repeats the curve's header;
-    ``columns``, ``units``, ``segment``, ``segmentIndex`` are the segment's own).
+    ``columns``, ``units``, ``segment``, ``segmentIndex`` are the segment's own). ``a``: ``data`` as
+    a uint8 array (:func:`~afmpipe.io._text.as_bytes_array`), which counts each block's lines.
     """
     blocks: list[dict] = []
     hdr: dict[str, tuple[str, int]] = {}
@@ -167,7 +176,7 @@ def _jpk_blocks(data: bytes, path) -> list[dict]:
         block_end = n if nxt < 0 else nxt
         if "segmentIndex" not in hdr and "columns" not in hdr:
             raise FormatError("data rows before any '# columns:' header", path=path, line=lineno)
-        n_lines = data.count(b"\n", pos, block_end)
+        n_lines = count_byte(a, 10, pos, block_end)
         blocks.append({"header": hdr, "rows": (data[pos:block_end], lineno), "n_lines": n_lines})
         lineno += n_lines - 1
         hdr = {k: v for k, v in hdr.items() if k not in ("columns", "units", "segment", "segmentIndex")}
@@ -318,9 +327,9 @@ def parse_jpk_text(path, data: bytes | None = None, group=None, *, session=None)
     Several curves (``# index:`` blocks) give several curves.
     """
     data = _bytes(path, data)
-    if b"\r" in data and data.count(b"\r") != data.count(b"\n"):
+    if has_lone_cr(data, as_bytes_array(data)):
         data = normalize_newlines(data)  # lone CRs; CRLF alone is handled as it is (stripped per line)
-    blocks = _jpk_blocks(data, path)
+    blocks = _jpk_blocks(data, path, as_bytes_array(data))
     curves = _jpk_curves(blocks)
     tables = _jpk_tables_in_one_pass(data, blocks)
     return [_jpk_curve(c, ci, tables, path, group) for ci, c in enumerate(curves)]
