@@ -199,22 +199,3 @@ def test_a_line_longer_than_the_limit_is_named_wherever_it_lies():
             check_line_length(b"\n".join(lines), "f", limit)
         assert err.value.line == at + 1 and f"{limit + 1 + at} bytes" in err.value.message
 
-
-def test_direct_variables_equal_the_constructors(tmp_path):
-    """The Dataset's variables, built by setting xarray's slots directly, are what the public
-    constructor builds from the same arrays (dims, data, attrs, encoding), and behave alike."""
-    import xarray as xr
-
-    from afmpipe.io._dataset import _variable
-
-    p = write_afmtext(tmp_path / "c.txt", piezo_height=np.linspace(1e-6, 0, 50),
-                      deflection=np.linspace(0, 1e-2, 50), segment=np.r_[np.zeros(25, int), np.full(25, 2)],
-                      spring_constant=40.0, deflection_sensitivity=50e-9)
-    ds = read_curves(p)
-    for name, v in ds.variables.items():
-        ref = xr.Variable(v.dims, v.values, v.attrs, fastpath=True)
-        assert v.identical(ref) and v.encoding == ref.encoding, name
-        assert v.values is ref.values  # no copy either way
-    v = _variable("curve", np.arange(3.0), {"units": "m"})
-    assert v.dims == ("curve",) and v.attrs == {"units": "m"} and float((v * 2).sum()) == 6.0
-    assert _variable(("curve",), np.arange(2)).attrs == {}

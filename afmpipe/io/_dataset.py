@@ -406,24 +406,9 @@ def _tabulate(raws: Sequence[RawCurve], lengths: np.ndarray, path: str, session,
     return t
 
 
-#: The slots of an xarray Variable (its own and NamedArray's) that :func:`_variable` fills; with any
-#: other layout (a later xarray) the public constructor is used.
-_VARIABLE_SLOTS = frozenset({"_attrs", "_data", "_dims", "_encoding"})
-_DIRECT_VARIABLE = {s for c in xr.Variable.__mro__ for s in getattr(c, "__slots__", ())} == _VARIABLE_SLOTS
-
-
 def _variable(dims: str | tuple[str, ...], data: np.ndarray, attrs: dict | None = None) -> xr.Variable:
-    """``xr.Variable(dims, data, attrs, fastpath=True)`` for a NumPy array that already fits: the slots
-    set directly (the constructor's dimension parsing and data coercion cost ~2 us each, 22 times a
-    file). ``tests/test_io_afmtext.py`` checks it against the constructor."""
-    if not _DIRECT_VARIABLE:
-        return xr.Variable(dims, data, attrs, fastpath=True)
-    v = object.__new__(xr.Variable)
-    v._dims = (dims,) if isinstance(dims, str) else tuple(dims)
-    v._data = data
-    v._attrs = dict(attrs) if attrs else None
-    v._encoding = None
-    return v
+    """``xr.Variable`` of a NumPy array that already fits, without the constructor's coercion."""
+    return xr.Variable(dims, data, attrs, fastpath=True)
 
 
 def _variables(t: _Table, *, name: str, fmt: str, sha256: str) -> dict[str, xr.Variable]:
