@@ -13,6 +13,8 @@ import pytest
 
 from afmpipe.pulloff import _kernels as K
 
+P = K.settings_vector()
+
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 16, 31, 32, 126, 127, 500])
 def test_medians_match_numpy(n):
@@ -55,18 +57,39 @@ def test_line_at_is_the_end_of_the_least_squares_line():
             assert got[i] == pytest.approx(ref, rel=1e-9, abs=1e-9)
 
 
+def _blocks_of(y, z, bf, nf):
+    """The block pass of every row (:func:`_block_row`), stacked."""
+    n, fine = y.shape[0], 4
+    nb = nf // fine
+    rows = {k: [] for k in ("fmean", "fz", "bmean", "zmean", "bmean0", "zmean0", "bvalid", "kend")}
+    for i in range(n):
+        a = {k: np.empty(nf if k in ("fmean", "fz") else nb) for k in rows if k not in ("bvalid", "kend")}
+        a["bvalid"] = np.empty(nb, dtype=bool)
+        a["kend"] = K._block_row(y, z, i, bf, nf, fine, a["fmean"], a["fz"], a["bmean"], a["zmean"],
+                                 a["bmean0"], a["zmean0"], a["bvalid"])
+        for k in rows:
+            rows[k].append(a[k])
+    return {k: np.array(v) for k, v in rows.items()}
+
+
 def test_block_means_are_the_means_of_the_blocks():
     rng = np.random.default_rng(3)
     y = rng.normal(size=(7, 2 * 4 * 8 * 3))
     z = np.cumsum(rng.uniform(0.5, 1.5, y.shape), axis=1)
     y[2, 11] = np.nan  # one NaN sample: its fine and coarse block are invalid, the others not
-    fmean, fz, bmean, zmean, fvalid, bvalid, all_valid = K.block_means(y, z, 8, 24)
-    assert fmean == pytest.approx(y.reshape(7, 24, 8).mean(2), nan_ok=True)
-    assert fz == pytest.approx(0.5 * (z[:, 0::8] + z[:, 7::8]))
-    assert bmean == pytest.approx(fmean.reshape(7, 6, 4).mean(2), nan_ok=True)
-    assert zmean == pytest.approx(0.5 * (fz[:, 0::4] + fz[:, 3::4]))
-    assert not all_valid and not fvalid[2, 1] and fvalid.sum() == fvalid.size - 1
-    assert not bvalid[2, 0] and bvalid.sum() == bvalid.size - 1
+    y[4, -3] = np.nan  # in the last block: kend is the block before
+    got = _blocks_of(y, z, 8, 24)
+    fmean = y.reshape(7, 24, 8).mean(2)
+    assert got["fmean"] == pytest.approx(fmean, nan_ok=True)
+    fz = 0.5 * (z[:, 0::8] + z[:, 7::8])
+    assert got["fz"] == pytest.approx(np.where(np.isfinite(fmean), fz, np.nan), nan_ok=True)
+    bmean = fmean.reshape(7, 6, 4).mean(2)
+    assert got["bmean"] == pytest.approx(bmean, nan_ok=True)
+    assert got["zmean"] == pytest.approx(0.5 * (fz[:, 0::4] + fz[:, 3::4]))
+    assert got["bmean0"] == pytest.approx(np.where(np.isfinite(bmean), bmean, 0.0))
+    assert np.isnan(got["fmean"][2, 1]) and np.isfinite(got["fmean"]).sum() == got["fmean"].size - 2
+    assert not got["bvalid"][2, 0] and got["bvalid"].sum() == got["bvalid"].size - 2
+    assert list(got["kend"]) == [5, 5, 5, 5, 4, 5, 5]
 
 
 def _longest_true_run(cond):
@@ -92,7 +115,7 @@ def test_rail_runs_and_saturation_against_a_plain_reference():
             ext = np.nanmin(y) if lowest else np.nanmax(y)
             hit = ok & (y == ext)
             ref = _longest_true_run(hit) if hit.sum() >= RAIL_RUN else 0
-            assert K._rail_run(y, ok, lr, lowest) == ref
+            assert K._rail_run(y, ok, lr, lowest, P) == ref
         head = y[: 2 * b]
         top = _longest_true_run(np.isfinite(head) & (head == np.nanmax(head)))
         top = top if (head == np.nanmax(head)).sum() >= RAIL_RUN else 0
@@ -101,7 +124,7 @@ def test_rail_runs_and_saturation_against_a_plain_reference():
         same = np.isfinite(tail[1:]) & np.isfinite(tail[:-1]) & (tail[1:] == tail[:-1])
         need = max(RAIL_RUN, RAIL_QUANTISATION * (_longest_true_run(same) + 1))
         bottom = float(rng.integers(0, 30))
-        got = K.saturated(y[None, :], np.array([kend]), b, np.array([bottom]))[0]
+        got = K._saturated(y[None, :], 0, kend, b, bottom, P, np.empty(2 * b), np.empty(2 * b, dtype=bool))
         assert got == (bottom >= need or top >= need)
         seen.add(bool(got))
     assert seen == {True, False}
@@ -109,8 +132,7 @@ def test_rail_runs_and_saturation_against_a_plain_reference():
 
 def test_the_kernels_are_cached_on_disk():
     """The compiled code is reused by the next process (numba's ``cache=True``)."""
-    for name in ("block_means", "free_baseline", "window_level", "contact", "below_line", "deepest_block",
-                 "saturated", "tail_variance", "level_only"):
+    for name in ("pulloff_rows", "approach_means"):
         assert getattr(K, name)._cache.__class__.__name__ != "NullCache", name
 
 
@@ -147,6 +169,42 @@ def test_single_rise_against_array_operations():
     cand &= np.arange(nb)[None, :] < np.where(k_free > 0, k_free + 2, nb)[:, None]
     starts = cand[:, 1:] & ~cand[:, :-1]
     ref = (starts.sum(1) + cand[:, 0] <= 1) & (cand.sum(1) <= 3)
-    got = K.single_rise(br, k_free, thr, 0.35)
+    line, zeros, scratch = np.zeros(7), np.zeros(nb), np.empty(nb)  # a zero baseline: br itself
+    got = np.array([K._single_rise(br[i], zeros, line, k_free[i], thr[i], 0.35, scratch) for i in range(n)])
     np.testing.assert_array_equal(got, ref)
     assert 0 < ref.sum() < n
+
+
+@pytest.mark.parametrize("name, value, key", [("WELL_MODEL", 0.2, "f_crit_err"),
+                                              ("SMOOTH_NOISE", 0.5, "f_crit"), ("HUBER_C", 0.2, "baseline")])
+def test_a_changed_setting_changes_the_result_in_the_same_process(monkeypatch, name, value, key):
+    """The kernels take the settings as an argument (not as globals frozen into the cached machine
+    code): a setting changed in this process changes the next result, and restoring it restores
+    the result."""
+    from afmpipe.pulloff import pulloff_arrays, settings
+    from afmpipe.synth import synth_retract_curves
+
+    rng = np.random.default_rng(8)
+    sc = synth_retract_curves(rng.uniform(0.2e-6, 2e-6, 60), 512, 10.0, rng=rng, kind="slow_recovery",
+                              tilt=rng.uniform(-0.1, 0.1, 60))
+    before = pulloff_arrays(sc.force, sc.piezo_height)[key]
+    assert name in K.SETTINGS
+    monkeypatch.setattr(settings, name, value)
+    changed = pulloff_arrays(sc.force, sc.piezo_height)[key]
+    monkeypatch.undo()
+    again = pulloff_arrays(sc.force, sc.piezo_height)[key]
+    finite = np.isfinite(before) & np.isfinite(changed)
+    assert finite.sum() > 30 and not np.allclose(before[finite], changed[finite], rtol=1e-6, atol=0)
+    np.testing.assert_array_equal(again, before)
+
+
+def test_no_setting_is_frozen_into_the_kernels():
+    """No compiled kernel reads a name of the settings module as a global (numba would freeze its
+    value into the cached code): each comes through the settings vector."""
+    from afmpipe.pulloff import settings
+
+    names = {n for n in vars(settings) if n.isupper()}
+    kernels = [f for f in vars(K).values() if hasattr(f, "py_func")]
+    assert len(kernels) > 30
+    for f in kernels:
+        assert not names & set(f.py_func.__code__.co_names), f.__name__

@@ -57,12 +57,12 @@ The algorithm (one chunk of curves of one length at a time)
    the count, the last (final detachment) and the adhesion just before it.
 7. **Flags** (:mod:`.flags` and :mod:`.core`): contact, saturation and the rest below.
 
-The per-curve loops are compiled with numba (:mod:`._kernels`, cached on disk: only a machine's
-first process compiles them): the block pass, the approach's ends, the free baseline, the far end's
-noise and the level-only fallback, the deepest level at full resolution (with the bottom's rail),
-the contact and saturation tests and the events' coarse pre-test; what is left to NumPy works on a
-few numbers per curve (the noise, ``not_detached``, the flags) or on the few curves whose fine
-blocks the events look at. numba is imported on the first pull-off, never by ``afmpipe --help``.
+All of steps 3-7 run for one curve after another in one compiled function
+(:func:`afmpipe.pulloff._kernels.pulloff_rows`, cached on disk: only a machine's first process
+compiles it) while the curve's rows are in the CPU cache; NumPy then forms the flags and the
+uncertainty from its few numbers per curve. The tuning constants of :mod:`.settings` reach the
+compiled code as an argument, so a changed setting takes effect at once. numba is imported on the
+first pull-off, never by ``afmpipe --help``.
 
 Noise sigma: the baseline residual standard deviation at full resolution (white within-block
 variance plus the excess variance of the free block means). S/N = F_crit / sigma. ``f_crit_err``

@@ -1,30 +1,34 @@
-"""The compiled kernels of the pull-off: one loop per curve over its samples.
+"""The compiled kernels of the pull-off: every step of one curve in one pass while its rows are in cache.
 
-Each kernel is the one copy of its step of the algorithm (the sections of :mod:`afmpipe.pulloff`):
-the NumPy modules call them on whole chunks of curves and keep the steps that work on a few dozen
-block means per curve. numba compiles them on first use and caches the machine code on disk
-(``cache=True``), so only the first process on a machine pays the compile time; importing this
+:func:`pulloff_rows` runs the steps of the algorithm (the sections of :mod:`afmpipe.pulloff`) on
+each curve in turn, writing a few numbers per curve (:data:`COLUMNS`); :mod:`afmpipe.pulloff.core`
+turns them into the flags and the uncertainty. Each step is one function of one curve, the one
+copy of that step:
+
+* :func:`_block_row` -- the one pass over the retract: fine-block means of force and height and
+  the coarse means made of them (:mod:`.blocks`).
+* :func:`_not_detached`, :func:`_tail_variance`, :func:`_free_baseline`, :func:`_level_only`,
+  :func:`_noise` -- the free part, its robust line (the last rise, the robust (Huber) line from
+  Tukey's resistant start, the trimmed recovery, the far half's line), its level alone where its
+  slope cannot be carried to the pull-off, and the noise (:mod:`.baseline`).
+* :func:`_deepest_block`, :func:`_window_level` -- the deepest level at full resolution
+  (:mod:`.levels`): the window detrended by the free baseline, the ringing test and the window's
+  noise, the running mean and the bottom region, the sharp jump ending it, and the local line /
+  parabola / hinge fit.
+* :func:`_events` -- the rupture events (:mod:`.events`): the coarse test and the fine look.
+* :func:`_contact`, :func:`_saturated` -- repulsive contact and the detector rails (:mod:`.flags`).
+* :func:`approach_means` -- the approach's ends (:mod:`.segments`; it reads the approach, not the
+  retract).
+
+The tuning constants come in as one argument, the settings vector ``P`` (:data:`SETTINGS`,
+:func:`settings_vector`), never as globals: numba freezes a global into the machine code it caches
+on disk and keys that cache on this file alone. numba compiles the kernels on first use and caches
+them (``cache=True``), so only the first process on a machine pays the compile time; importing this
 module imports numba (0.3-0.5 s), so it is imported only when a pull-off is computed.
 
-* :func:`block_means` -- the one pass over the retracts: fine-block means of force and height and
-  the coarse means made of them (:mod:`.blocks`).
-* :func:`free_baseline` -- the free part and its robust line (:mod:`.baseline`): the last rise,
-  the robust (Huber) line from Tukey's resistant start, the trimmed recovery, the far half's line.
-* :func:`tail_variance`, :func:`level_only` -- the white noise from the far end's blocks and the
-  free part's level alone where its slope cannot be carried to the pull-off (:mod:`.baseline`).
-* :func:`window_level` -- the deepest level at full resolution (:mod:`.levels`, sections 2-5): the
-  window detrended by the free baseline, the ringing test and the window's noise, the running
-  mean and the bottom region, the sharp jump ending it, and the local line / parabola / hinge fit.
-* :func:`saturated` -- the detector rails at the bottom (its run counted by :func:`window_level`
-  while the window is in cache) and at the start of contact, against the export's quantisation
-  (:mod:`.flags`).
-* :func:`single_rise` -- the curves whose coarse blocks show one rise at most (:mod:`.events`).
-* :func:`contact` -- repulsive contact at the retract's start or the approach's end (:mod:`.flags`).
-
-``error_model="numpy"``: a division by zero gives inf or NaN, as in the NumPy steps, where the
-result is then masked. ``nogil``: the chunks of a force map run on threads
-(:func:`afmpipe.pulloff.core._map_chunks`); a kernel itself is serial (``prange`` inside a kernel
-ran 2-4x slower than serial on a shared 2-core machine whose cores were busy).
+``error_model="numpy"``: a division by zero gives inf or NaN, as in NumPy, where the result is then
+masked. ``nogil``: the chunks of a force map run on threads
+(:func:`afmpipe.pulloff.core._map_chunks`); a kernel itself is serial.
 
 References
 ----------
@@ -40,34 +44,34 @@ import math
 import numpy as np
 from numba import njit
 
-from .settings import (
-    BELOW_DATA_SIGMA,
-    BOTTOM_FRACTION,
-    CONTACT_FRACTION,
-    CONTACT_SIGMA,
-    CURVATURE_SIGMA,
-    FAR_HALF_SIGMA,
-    FINE,
-    FREE_SIGMA,
-    GROW_ROUNDS,
-    HUBER_C,
-    JUMP_FRACTION,
-    JUMP_SIGMA,
-    LEVER_SPANS,
-    LF_EXTRAPOLATION,
-    LOCAL_NOISE,
-    MIN_FREE_BLOCKS,
-    RAIL_QUANTISATION,
-    RAIL_RUN,
-    SEED_BLOCKS,
-    SMOOTH_NOISE,
-    WELL_MODEL,
-    WINDOW_ANCHOR,
-    WINDOW_BLOCKS,
-)
+__all__ = ["pulloff_rows", "COLUMNS", "WINDOW_RESULTS", "SETTINGS", "settings_vector", "approach_means"]
 
-__all__ = ["block_means", "window_level", "WINDOW_RESULTS", "saturated", "contact", "tail_variance",
-           "level_only", "single_rise"]
+#: The tuning constants of :mod:`afmpipe.pulloff.settings` the kernels use, in the order of the
+#: settings vector every kernel takes as its argument ``P`` (:func:`settings_vector`). They are
+#: arguments, not globals: numba would freeze a global into the machine code it caches on disk, and
+#: its cache is keyed on this file only, so a changed setting would leave stale compiled kernels.
+SETTINGS = (
+    "FINE", "BELOW_DATA_SIGMA", "BOTTOM_FRACTION", "CONTACT_FRACTION", "CONTACT_SIGMA",
+    "CURVATURE_SIGMA", "FAR_HALF_SIGMA", "FREE_SIGMA", "GROW_ROUNDS", "HUBER_C", "JUMP_FRACTION",
+    "JUMP_SIGMA", "LEVER_SPANS", "LF_EXTRAPOLATION", "LOCAL_NOISE", "MIN_FREE_BLOCKS",
+    "RAIL_QUANTISATION", "RAIL_RUN", "SEED_BLOCKS", "SMOOTH_NOISE", "WELL_MODEL", "WINDOW_ANCHOR",
+    "WINDOW_BLOCKS", "COARSE_SHARE"
+)
+(
+    _FINE, _BELOW_DATA_SIGMA, _BOTTOM_FRACTION, _CONTACT_FRACTION, _CONTACT_SIGMA, _CURVATURE_SIGMA,
+    _FAR_HALF_SIGMA, _FREE_SIGMA, _GROW_ROUNDS, _HUBER_C, _JUMP_FRACTION, _JUMP_SIGMA, _LEVER_SPANS,
+    _LF_EXTRAPOLATION, _LOCAL_NOISE, _MIN_FREE_BLOCKS, _RAIL_QUANTISATION, _RAIL_RUN, _SEED_BLOCKS,
+    _SMOOTH_NOISE, _WELL_MODEL, _WINDOW_ANCHOR, _WINDOW_BLOCKS, _COARSE_SHARE
+) = range(len(SETTINGS))
+
+
+def settings_vector() -> np.ndarray:
+    """The settings vector ``P``: :data:`SETTINGS` read from :mod:`afmpipe.pulloff.settings` now (a
+    setting changed in this process changes the next result)."""
+    from . import settings
+
+    return np.array([float(getattr(settings, name)) for name in SETTINGS])
+
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 _SQRT6, _SQRT_2_PI = math.sqrt(6.0), math.sqrt(2.0 / math.pi)  # mean |N(0, 6)| = sqrt(6) sqrt(2/pi)
@@ -85,63 +89,54 @@ def _clip(x, lo, hi):  # pragma: no cover - compiled
 
 # ------------------------------------------------------------------------------------------ blocks
 @njit(**_JIT)
-def block_means(yr, zr, bf, nf):  # pragma: no cover - compiled
-    """Fine-block means of force (N x nf; a NaN sample makes its block NaN) and the block's height
-    (the mean of its first and last sample: z is smooth within a block), and the coarse blocks of
-    ``FINE`` fine ones (their force mean, their height from the first and last fine block). Also
-    whether each fine / coarse block is valid (force and height finite) and whether all are."""
-    n = yr.shape[0]
-    nb = nf // FINE
-    fmean = np.empty((n, nf))
-    fz = np.empty((n, nf))
-    bmean = np.empty((n, nb))
-    zmean = np.empty((n, nb))
-    fvalid = np.empty((n, nf), dtype=np.bool_)
-    bvalid = np.empty((n, nb), dtype=np.bool_)
-    bad = 0
-    for i in range(n):
-        for j in range(nf):
-            s = 0.0
-            base = j * bf
-            for k in range(bf):
-                s += yr[i, base + k]
-            fmean[i, j] = s / bf
-            fz[i, j] = 0.5 * (zr[i, base] + zr[i, base + bf - 1])
-            fvalid[i, j] = np.isfinite(fmean[i, j]) and np.isfinite(fz[i, j])
-            if not fvalid[i, j]:
-                bad += 1
-        for k in range(nb):
-            s = 0.0
-            for q in range(FINE):
-                s += fmean[i, k * FINE + q]
-            bmean[i, k] = s / FINE
-            zmean[i, k] = 0.5 * (fz[i, k * FINE] + fz[i, k * FINE + FINE - 1])
-            bvalid[i, k] = np.isfinite(bmean[i, k]) and np.isfinite(zmean[i, k])
-            if not bvalid[i, k]:
-                bad += 1
-    return fmean, fz, bmean, zmean, fvalid, bvalid, bad == 0
+def _block_row(yr, zr, i, bf, nf, fine, fmean, fz, bmean, zmean, bmean0, zmean0, bvalid):  # pragma: no cover
+    """The one pass over row ``i``'s retract: its fine-block means of force (``nf`` blocks of ``bf``
+    samples; NaN where a block holds a NaN) and height (the mean of the block's first and last
+    sample: z is smooth within a block), and the coarse blocks of ``fine`` fine ones (their force
+    mean, their height from the first and last fine block; ``bvalid`` where both are finite, NaN
+    force where not, and finite copies ``bmean0`` / ``zmean0``, 0 where invalid). Returns ``kend``,
+    the last valid coarse block (0 for none)."""
+    nb = nf // fine
+    for j in range(nf):
+        s = 0.0
+        base = j * bf
+        for k in range(bf):
+            s += yr[i, base + k]
+        fmean[j] = s / bf
+        fz[j] = 0.5 * (zr[i, base] + zr[i, base + bf - 1])
+    kend = 0
+    for k in range(nb):
+        s = 0.0
+        for q in range(fine):
+            s += fmean[k * fine + q]
+        zk = 0.5 * (fz[k * fine] + fz[k * fine + fine - 1])
+        valid = np.isfinite(s / fine) and np.isfinite(zk)
+        bvalid[k] = valid
+        bmean[k] = s / fine if valid else np.nan
+        zmean[k] = zk
+        bmean0[k] = bmean[k] if valid else 0.0
+        zmean0[k] = zk if valid else 0.0
+        if valid:
+            kend = k
+    for j in range(nf):  # the coarse means were made of the raw fine ones, as the definition says
+        if not (np.isfinite(fmean[j]) and np.isfinite(fz[j])):
+            fmean[j] = np.nan
+            fz[j] = np.nan
+    return kend
 
 
 @njit(**_JIT)
-def deepest_block(fmean, fz, y0, slope, x0, k_free, nf):  # pragma: no cover - compiled
-    """Per curve, the fine block lowest below the baseline ``y0 + slope (z - x0)`` (the fine-block
-    means less the baseline, computed here as :func:`below_line` does, not stored) among those
-    before the free part (and its first fine block), the whole retract where no part is attached
-    (``k_free`` 0): (kf, its depth below the baseline)."""
-    n = fmean.shape[0]
-    kf = np.zeros(n, dtype=np.int64)
-    depth = np.empty(n)
-    for i in range(n):
-        lim = FINE * k_free[i] + 1 if k_free[i] > 0 else nf
-        a, s, c = y0[i], slope[i], x0[i]
-        best, at, v_at = np.inf, 0, fmean[i, 0] - (a + s * (fz[i, 0] - c))
-        for j in range(min(lim, nf)):
-            v = fmean[i, j] - (a + s * (fz[i, j] - c))
-            if np.isfinite(v) and v < best:
-                best, at, v_at = v, j, v
-        kf[i] = at
-        depth[i] = -v_at
-    return kf, depth
+def _deepest_block(fmean, fz, y0, slope, x0, k_free, nf, fine):  # pragma: no cover - compiled
+    """The fine block lowest below the baseline ``y0 + slope (z - x0)`` among those before the free
+    part (and its first fine block, which may hold the final jump), the whole retract where no part
+    is attached (``k_free`` 0): (kf, its depth below the baseline)."""
+    lim = fine * k_free + 1 if k_free > 0 else nf
+    best, at, v_at = np.inf, 0, fmean[0] - (y0 + slope * (fz[0] - x0))
+    for j in range(min(lim, nf)):
+        v = fmean[j] - (y0 + slope * (fz[j] - x0))
+        if np.isfinite(v) and v < best:
+            best, at, v_at = v, j, v
+    return at, -v_at
 
 
 # ------------------------------------------------------------------------------- the window (2-3)
@@ -243,15 +238,15 @@ def _window_noise(yd, ok, width, buf):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
-def _halfwidth(sigma, depth, width):  # pragma: no cover - compiled
+def _halfwidth(sigma, depth, width, P):  # pragma: no cover - compiled
     """Half-width of the running mean whose noise is ``SMOOTH_NOISE`` x the depth: 1..width/8."""
-    w = np.ceil((sigma / (SMOOTH_NOISE * max(depth, 0.0))) ** 2)
+    w = np.ceil((sigma / (P[_SMOOTH_NOISE] * max(depth, 0.0))) ** 2)
     w = min(w, float(width)) if np.isfinite(w) else float(width)
     return int(_clip((w - 1) // 2, 1.0, float(max(1, width // 8))))
 
 
 @njit(**_JIT)
-def _bottom_region(c, cn, ok, width, hw, sigma, s):  # pragma: no cover - compiled
+def _bottom_region(c, cn, ok, width, hw, sigma, s, P):  # pragma: no cover - compiled
     """The running mean of ``2 hw + 1`` samples (``s``, +inf where invalid) and the run around its
     minimum within ``BOTTOM_FRACTION`` of its depth (or two of its sigmas): (first, last, depth)."""
     h = min(hw, (width - 1) // 2)
@@ -264,7 +259,7 @@ def _bottom_region(c, cn, ok, width, hw, sigma, s):  # pragma: no cover - compil
         if v < low or j == 0:  # the first least (a register, not a reload of s[i0])
             i0, low = j, v
     depth = -low
-    thr = low + max(BOTTOM_FRACTION * max(depth, 0.0), 2 * sigma / math.sqrt(2 * hw + 1))
+    thr = low + max(P[_BOTTOM_FRACTION] * max(depth, 0.0), 2 * sigma / math.sqrt(2 * hw + 1))
     first, last = 0, width - 1
     for j in range(i0 - 1, -1, -1):
         if not s[j] <= thr:
@@ -286,7 +281,7 @@ def _mean_between(c, cn, width, lo, hi):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
-def _jump_end(c, cn, width, last, hw, depth, sigma_w):  # pragma: no cover - compiled
+def _jump_end(c, cn, width, last, hw, depth, sigma_w, P):  # pragma: no cover - compiled
     """The largest step (mean of the next h samples minus the mean of the last h, h = hw + 1)
     within h samples of the region's end: (p, the last attached sample; whether it is sharp)."""
     h = hw + 1
@@ -297,7 +292,7 @@ def _jump_end(c, cn, width, last, hw, depth, sigma_w):  # pragma: no cover - com
         step = _mean_between(c, cn, width, p + 1, p + 1 + h) - _mean_between(c, cn, width, p + 1 - h, p + 1)
         if np.isfinite(step) and step > best:
             best, p_best = step, p
-    sharp = (best > JUMP_FRACTION * depth) and (best > JUMP_SIGMA * sigma_w * math.sqrt(2.0 / h))
+    sharp = (best > P[_JUMP_FRACTION] * depth) and (best > P[_JUMP_SIGMA] * sigma_w * math.sqrt(2.0 / h))
     return p_best, sharp
 
 
@@ -358,7 +353,7 @@ def _line_fit(sm, ua, ue):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
-def _parabola_fit(sm, ua, ue, sigma_w):  # pragma: no cover - compiled
+def _parabola_fit(sm, ua, ue, sigma_w, P):  # pragma: no cover - compiled
     """The least-squares parabola's vertex (or lower end) over [ua, ue], from the cofactors of the
     normal equations' Hankel matrix: (value, at, var, rss, curves upward by CURVATURE_SIGMA s.e.);
     NaN where the matrix is singular or the region has fewer than 5 samples."""
@@ -382,7 +377,7 @@ def _parabola_fit(sm, ua, ue, sigma_w):  # pragma: no cover - compiled
     value = a0 + a1 * uv + a2 * uv * uv
     var = i00 + 2 * uv * i01 + uv * uv * (2 * i02 + i11) + 2 * uv**3 * i12 + uv**4 * i22
     rss = yy - (a0 * t0 + a1 * t1 + a2 * t2)
-    curved = a2 > CURVATURE_SIGMA * sigma_w * math.sqrt(max(i22, 0.0))
+    curved = a2 > P[_CURVATURE_SIGMA] * sigma_w * math.sqrt(max(i22, 0.0))
     return value, uv, var, rss, curved
 
 
@@ -455,7 +450,7 @@ def _hinge_fit(yd, ok, width, first, last, centre, scale, scratch):  # pragma: n
 
 
 @njit(**_JIT)
-def _local_fit(yd, ok, width, first, last, sharp, sigma_w, sm):  # pragma: no cover - compiled
+def _local_fit(yd, ok, width, first, last, sharp, sigma_w, sm, P):  # pragma: no cover - compiled
     """The level from the region's samples (:func:`afmpipe.pulloff.levels.deepest_level`): past a
     sharp jump, the line (the parabola where it curves upward significantly) to half a sample past
     the last attached sample; in a well, the parabola or the hinge, whichever leaves the smaller
@@ -467,7 +462,7 @@ def _local_fit(yd, ok, width, first, last, sharp, sigma_w, sm):  # pragma: no co
     ua = (first - centre) / scale
     ue = (last - centre) / scale + (0.5 if sharp else 0.0) / scale
     value, at, var, rss, slope = _line_fit(sm, ua, ue)
-    pv, pa, pvar, prss, curved = _parabola_fit(sm, ua, ue, sigma_w)
+    pv, pa, pvar, prss, curved = _parabola_fit(sm, ua, ue, sigma_w, P)
     if curved and np.isfinite(pv):
         value, at, var, rss = pv, pa, pvar, prss
     if not sharp:
@@ -485,87 +480,76 @@ WINDOW_RESULTS = ("depth", "z", "var", "sharp", "z_jump", "noise", "rail_run")
 
 
 @njit(**_JIT)
-def window_level(yr, zr, kend, b, bf, kf, y0, slope, x0, sigma, var_w, var_lf, depth0,
-                 fit):  # pragma: no cover - compiled
-    """The deepest attached level of each curve, at full resolution (:mod:`afmpipe.pulloff.levels`).
+def _window_level(yr, zr, i, kend, b, bf, kf, line, sigma, var_w, var_lf, depth0, fit, P, ws, ok,
+                  sm, out):  # pragma: no cover - compiled
+    """The deepest attached level of row ``i`` at full resolution (:mod:`afmpipe.pulloff.levels`).
 
     Parameters
     ----------
-    yr, zr
-        The retracts (N x Lr, contact -> free), ``kend`` each one's last valid coarse block, ``b`` /
+    yr, zr, i
+        The retracts (contact -> free) and the row; ``kend`` its last valid coarse block, ``b`` /
         ``bf`` the coarse / fine block size.
     kf
-        The deepest fine block of each curve.
-    y0, slope, x0
-        The free baseline ``y0 + slope (z - x0)``.
+        The deepest fine block.
+    line
+        The free baseline ``y0 + slope (z - x0)`` (its first three entries).
     sigma, var_w, var_lf
         The free part's noise sigma and its white and low-frequency variances.
     depth0
         The deepest fine block's depth below the baseline.
     fit
         Method ``"fit"`` (True) or ``"min"`` (False).
-
-    Returns
-    -------
+    P
+        The settings vector (:func:`settings_vector`).
+    ws, ok, sm
+        Scratch: 6 rows of the window's width + 1, one boolean row, 33 sums.
     out
-        N x 7, the columns of :data:`WINDOW_RESULTS` (``sharp`` as 0/1; ``rail_run`` the longest run
-        of valid samples equal to the window's least, 0 where fewer than ``RAIL_RUN`` are: the
-        bottom's rail for :func:`saturated`).
+        Receives the 7 values of :data:`WINDOW_RESULTS` (``sharp`` as 0/1; ``rail_run`` the longest
+        run of valid samples equal to the window's least, 0 where fewer than ``RAIL_RUN`` are: the
+        bottom's rail for :func:`_saturated`).
     """
-    n = yr.shape[0]
-    width = WINDOW_BLOCKS * b
-    out = np.empty((n, 7))
-    ys = np.empty(width)
-    ok = np.empty(width, dtype=np.bool_)
-    yd = np.empty(width)
-    c = np.empty(width + 1)
-    cn = np.empty(width + 1)
-    s = np.empty(width)
-    buf = np.empty(width)
-    sm = np.empty(33)  # the power sums (9), their raw moments (8), the hinge's sums (16)
-    for i in range(n):
-        w0 = kf[i] * bf + bf // 2 - int(WINDOW_ANCHOR * width)
-        z0, dzw = _window(yr, zr, i, w0, width, (kend[i] + 1) * b - 1, y0[i], slope[i], x0[i],
-                          ys, ok, yd, c, cn)
-        # the noise at the bottom: the window's own where it is LOCAL_NOISE times the free part's
-        sig, sig_w = sigma[i], math.sqrt(var_w[i])
-        if not _ringing_mean(yd, width) < LOCAL_NOISE * sigma[i] * _SQRT6 * _SQRT_2_PI:
-            local = _window_noise(yd, ok, width, buf)
-            if local > LOCAL_NOISE * sigma[i]:
-                sig, sig_w = local, local
-        hw = _halfwidth(sig, depth0[i], width)
-        first, last, depth_s = _bottom_region(c, cn, ok, width, hw, sig, s)
-        p, sharp = _jump_end(c, cn, width, last, hw, depth_s, sig_w)
-        sharp = sharp and p >= first
-        if sharp:
-            last = p
-        if fit:
-            deepest = np.inf
-            for j in range(first, last + 1):
-                if ok[j] and yd[j] < deepest:
-                    deepest = yd[j]
-            value, at, fvar, lslope = _local_fit(yd, ok, width, first, last, sharp, sig_w, sm)
-            half_step = 0.5 * abs(lslope) if sharp else 0.0
-            floor = deepest - BELOW_DATA_SIGMA * sig - half_step
-            level = np.nan if (np.isnan(value) or np.isnan(floor)) else (value if value > floor else floor)
-            extra = lslope**2 / 12.0 if sharp else (WELL_MODEL * level) ** 2
-            var = var_w[i] * fvar + var_lf[i] + extra
-        else:
-            at, level = 0, np.inf
-            for j in range(0, last + 1):
-                if ok[j] and yd[j] < level:
-                    at, level = j, yd[j]
-            var = var_w[i] + var_lf[i]
-        if not np.isfinite(level):
-            level = np.nan
-        out[i, 0] = -level
-        out[i, 1] = z0 + at * dzw
-        out[i, 2] = var
-        out[i, 3] = 1.0 if sharp else 0.0
-        out[i, 4] = z0 + (last + 0.5) * dzw if sharp else np.nan
-        out[i, 5] = sig
-        out[i, 6] = _rail_run(ys, ok, width, True)
-    return out
+    width = int(P[_WINDOW_BLOCKS]) * b
+    ys, yd, c, cn, s, buf = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5]
+    w0 = kf * bf + bf // 2 - int(P[_WINDOW_ANCHOR] * width)
+    z0, dzw = _window(yr, zr, i, w0, width, (kend + 1) * b - 1, line[0], line[1], line[2], ys, ok, yd, c, cn)
+    # the noise at the bottom: the window's own where it is LOCAL_NOISE times the free part's
+    sig, sig_w = sigma, math.sqrt(var_w)
+    if not _ringing_mean(yd, width) < P[_LOCAL_NOISE] * sigma * _SQRT6 * _SQRT_2_PI:
+        local = _window_noise(yd, ok, width, buf)
+        if local > P[_LOCAL_NOISE] * sigma:
+            sig, sig_w = local, local
+    hw = _halfwidth(sig, depth0, width, P)
+    first, last, depth_s = _bottom_region(c, cn, ok, width, hw, sig, s, P)
+    p, sharp = _jump_end(c, cn, width, last, hw, depth_s, sig_w, P)
+    sharp = sharp and p >= first
+    if sharp:
+        last = p
+    if fit:
+        deepest = np.inf
+        for j in range(first, last + 1):
+            if ok[j] and yd[j] < deepest:
+                deepest = yd[j]
+        value, at, fvar, lslope = _local_fit(yd, ok, width, first, last, sharp, sig_w, sm, P)
+        half_step = 0.5 * abs(lslope) if sharp else 0.0
+        floor = deepest - P[_BELOW_DATA_SIGMA] * sig - half_step
+        level = np.nan if (np.isnan(value) or np.isnan(floor)) else (value if value > floor else floor)
+        extra = lslope**2 / 12.0 if sharp else (P[_WELL_MODEL] * level) ** 2
+        var = var_w * fvar + var_lf + extra
+    else:
+        at, level = 0, np.inf
+        for j in range(0, last + 1):
+            if ok[j] and yd[j] < level:
+                at, level = j, yd[j]
+        var = var_w + var_lf
+    if not np.isfinite(level):
+        level = np.nan
+    out[0] = -level
+    out[1] = z0 + at * dzw
+    out[2] = var
+    out[3] = 1.0 if sharp else 0.0
+    out[4] = z0 + (last + 0.5) * dzw if sharp else np.nan
+    out[5] = sig
+    out[6] = _rail_run(ys, ok, width, True, P)
 
 
 # --------------------------------------------------------------------- the free baseline (4)
@@ -666,7 +650,7 @@ def _resistant_start(x, y, mask, buf, left, right):  # pragma: no cover - compil
 
 
 @njit(**_JIT)
-def _robust_line(x, y, mask, y0, slope, x0, start, fk, bk, line):  # pragma: no cover - compiled
+def _robust_line(x, y, mask, y0, slope, x0, start, fk, bk, line, P):  # pragma: no cover - compiled
     """One Huber IRLS round [Huber 1981] of a straight line over ``mask`` (x, y finite), started
     from Tukey's resistant line (``start`` False) or from (y0, slope, x0), with the scale fixed at
     1.4826 x the MAD of the start's residuals, so that a few outlying blocks at the edge (a late
@@ -689,7 +673,7 @@ def _robust_line(x, y, mask, y0, slope, x0, start, fk, bk, line):  # pragma: no 
         r[k] = ((y[k] - a0) - slope * (x[k] - xm)) * (1.0 if mask[k] else 0.0)
         ar[k] = abs(r[k])
     rsigma = 1.4826 * _masked_median(ar, mask, buf)
-    scale = (rsigma if (np.isfinite(rsigma) and rsigma > 0) else np.inf) * HUBER_C
+    scale = (rsigma if (np.isfinite(rsigma) and rsigma > 0) else np.inf) * P[_HUBER_C]
     sw = swx = swy = swxx = swxy = 0.0
     for k in range(nb):
         mf = 1.0 if mask[k] else 0.0
@@ -743,7 +727,7 @@ def _far_line_at(zmean0, bmean0, bvalid, kend, out):  # pragma: no cover - compi
 
 @njit(**_JIT)
 def _last_rise(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma, event_fraction,
-               farline):  # pragma: no cover - compiled
+               farline, P):  # pragma: no cover - compiled
     """The block of the last rise of the block means (a lag-2 difference) that starts below the far
     end's level: the final detachment, found without a baseline (-1: none); and the last block of
     the run from the start above that level by the same threshold (the end of the contact line;
@@ -766,7 +750,7 @@ def _last_rise(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma, event_f
     depth = far - low
     thr = _fmax(event_sigma * math.sqrt(2.0) * sig_bw, event_fraction * abs(depth))
     _far_line_at(zmean0, bmean0, bvalid, kend, farline)
-    late_from = max(kend - (SEED_BLOCKS - 1), 0)  # late: k + 2 > late_from
+    late_from = max(kend - (P[_SEED_BLOCKS] - 1), 0)  # late: k + 2 > late_from
     k_rise, k_above = -1, -1
     running = True
     for k in range(nb):
@@ -784,7 +768,7 @@ def _last_rise(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma, event_f
 
 
 @njit(**_JIT)
-def _trim_tail(zmean0, bmean0, bvalid, kend, line, k_free, sig_bw, fk, bk):  # pragma: no cover - compiled
+def _trim_tail(zmean0, bmean0, bvalid, kend, line, k_free, sig_bw, fk, bk, P):  # pragma: no cover - compiled
     """The free part less a slow recovery at its start: from its far half back to the block after
     the last one that lies more than ``FREE_SIGMA`` sigmas off ``line``, the sigma being the blocks'
     robust scatter about it in the far half (which has settled; its low-frequency wander is part
@@ -805,7 +789,7 @@ def _trim_tail(zmean0, bmean0, bvalid, kend, line, k_free, sig_bw, fk, bk):  # p
         if bvalid[k] and k_free <= k < half:
             lever = _nanmin2((zmean0[k] - line[2]) ** 2 / sxx, 1.0)
             psd = scale * math.sqrt(1.0 + 1.0 / _nanmax2(line[3], 1e-300) + lever)
-            if aresid[k] > FREE_SIGMA * psd:
+            if aresid[k] > P[_FREE_SIGMA] * psd:
                 last_bad = k
     return max(last_bad + 1, k_free)
 
@@ -853,7 +837,7 @@ def _wander(z, y, mask, sig_bw, u):  # pragma: no cover - compiled
 
 @njit(**_JIT)
 def _far_half_line(zmean0, bmean0, bvalid, plain, k_free, n_free, sig_bw, fk, bk, line_far,
-                   line):  # pragma: no cover - compiled
+                   line, P):  # pragma: no cover - compiled
     """The line of the free part's far half where its near half lies below it by more than
     ``FAR_HALF_SIGMA`` times the far half's block scatter and its wander (a recovery still under way
     when the free part starts: carried back to the pull-off, the whole part's slope would take it
@@ -873,72 +857,96 @@ def _far_half_line(zmean0, bmean0, bvalid, plain, k_free, n_free, sig_bw, fk, bk
         resid[k] = bmean0[k] - (plain[0] + plain[1] * (zmean0[k] - plain[2]))
     if not _masked_median(resid, start, buf) < -sig_bw:
         return
-    _robust_line(zmean0, bmean0, far, 0.0, 0.0, 0.0, False, fk, bk, line_far)
+    _robust_line(zmean0, bmean0, far, 0.0, 0.0, 0.0, False, fk, bk, line_far, P)
     for k in range(nb):
         resid[k] = bmean0[k] - (line_far[0] + line_far[1] * (zmean0[k] - line_far[2]))
         aresid[k] = abs(resid[k])
         both[k] = far[k] or near[k]
     scatter = _fmax(1.4826 * _masked_median(aresid, far, buf), sig_bw)
     wander = _wander(zmean0, bmean0, both, sig_bw, fk[7])
-    if _masked_median(resid, near, buf) < -FAR_HALF_SIGMA * math.sqrt(scatter**2 + wander**2):
+    if _masked_median(resid, near, buf) < -P[_FAR_HALF_SIGMA] * math.sqrt(scatter**2 + wander**2):
         line[:] = line_far
 
 
 @njit(**_JIT)
-def free_baseline(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma,
-                  event_fraction):  # pragma: no cover - compiled
-    """The free part and its baseline, per curve (the steps are in
-    :func:`afmpipe.pulloff.baseline.free_baseline`'s docstring). Returns (line N x 7, plain N x 7,
-    k_free, too_few); a line's columns are (y0, slope, x0, sw, sxx, sigma, rsigma) of
-    :class:`~afmpipe.pulloff.baseline.Line`."""
-    n, nb = bmean.shape
-    lines = np.empty((n, 7))
-    plains = np.empty((n, 7))
-    k_free_out = np.empty(n, dtype=np.int64)
-    too_few = np.empty(n, dtype=np.bool_)
-    fk = np.empty((8, nb))  # scratch rows: median buffer, far line, residuals, weights, ...
-    bk = np.empty((7, nb), dtype=np.bool_)  # scratch masks
-    first = np.empty(7)
-    line_far = np.empty(7)
+def _free_baseline(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma, event_fraction, P, fk, bk,
+                   first, line_far, line, plain):  # pragma: no cover - compiled
+    """The free part and its baseline, of one curve's coarse blocks.
+
+    The free part starts one block after the last rise of the block means that starts below the
+    far end's level (the final detachment, :func:`_last_rise`) and after the last block above that
+    level (the contact line, in a curve without adhesion), less a slow recovery at its start
+    (:func:`_trim_tail`, refitting the robust line each round). The line is the robust line of the
+    free part (less its first block where it is long enough), or of its far half where the near
+    half still recovers (:func:`_far_half_line`); :func:`_level_only` keeps its level alone where it
+    is too short to carry a slope to the pull-off. ``sig_bw`` is the white noise of a block mean.
+
+    Writes ``line`` and ``plain`` (the robust line of the whole free part, whose difference from
+    ``line`` counts in the uncertainty), each (y0, slope, x0, sw, sxx, sigma, rsigma); ``fk`` /
+    ``bk`` are scratch rows, ``first`` / ``line_far`` scratch lines. Returns (k_free: the free
+    part's first block, too_few: fewer than ``MIN_FREE_BLOCKS`` free blocks, or the last rise
+    among the last ones).
+    """
+    nb = bmean.shape[0]
     mask = bk[0]
-    for i in range(n):
-        ke = kend[i]
-        seed = max(ke - (SEED_BLOCKS - 1), 0)
-        k_rise, k_above = _last_rise(bmean[i], zmean0[i], bmean0[i], bvalid[i], ke, sig_bw[i], event_sigma,
-                                     event_fraction, fk[1])
-        k_free = min(max(k_rise, k_above) + 1, seed)
-        for _ in range(GROW_ROUNDS):
-            for k in range(nb):
-                mask[k] = bvalid[i, k] and k >= k_free
-            _robust_line(zmean0[i], bmean0[i], mask, first[0], first[1], first[2], _ > 0, fk, bk, first)
-            k_free = _trim_tail(zmean0[i], bmean0[i], bvalid[i], ke, first, k_free, sig_bw[i], fk, bk)
-        n_free = 0
+    seed = max(kend - (int(P[_SEED_BLOCKS]) - 1), 0)
+    k_rise, k_above = _last_rise(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma, event_fraction,
+                                 fk[1], P)
+    k_free = min(max(k_rise, k_above) + 1, seed)
+    for rnd in range(int(P[_GROW_ROUNDS])):
         for k in range(nb):
-            if bvalid[i, k] and k >= k_free:
-                n_free += 1
-        gap = 1 if n_free >= 2 * MIN_FREE_BLOCKS + 2 else 0
-        for k in range(nb):
-            mask[k] = bvalid[i, k] and k >= k_free + gap
-        _robust_line(zmean0[i], bmean0[i], mask, first[0], first[1], first[2], True, fk, bk, plains[i])
-        _far_half_line(zmean0[i], bmean0[i], bvalid[i], plains[i], k_free, n_free, sig_bw[i], fk, bk,
-                       line_far, lines[i])
-        k_free_out[i] = k_free
-        too_few[i] = (n_free < MIN_FREE_BLOCKS) or (k_rise >= seed)
-    return lines, plains, k_free_out, too_few
+            mask[k] = bvalid[k] and k >= k_free
+        _robust_line(zmean0, bmean0, mask, first[0], first[1], first[2], rnd > 0, fk, bk, first, P)
+        k_free = _trim_tail(zmean0, bmean0, bvalid, kend, first, k_free, sig_bw, fk, bk, P)
+    n_free = 0
+    for k in range(nb):
+        if bvalid[k] and k >= k_free:
+            n_free += 1
+    min_free = int(P[_MIN_FREE_BLOCKS])
+    gap = 1 if n_free >= 2 * min_free + 2 else 0
+    for k in range(nb):
+        mask[k] = bvalid[k] and k >= k_free + gap
+    _robust_line(zmean0, bmean0, mask, first[0], first[1], first[2], True, fk, bk, plain, P)
+    _far_half_line(zmean0, bmean0, bvalid, plain, k_free, n_free, sig_bw, fk, bk, line_far, line, P)
+    return k_free, (n_free < min_free) or (k_rise >= seed)
 
 
 # ------------------------------------------------------------------------------------------- rows
 @njit(**_JIT)
-def below_line(y, x, y0, slope, x0):  # pragma: no cover - compiled
-    """Per row, ``y - (y0 + slope (x - x0))``: the samples (or block means) less a straight line per
-    row, in one pass (no chunk-wide temporaries)."""
-    n, m = y.shape
-    out = np.empty((n, m))
-    for i in range(n):
-        a, s, c = y0[i], slope[i], x0[i]
-        for j in range(m):
-            out[i, j] = y[i, j] - (a + s * (x[i, j] - c))
-    return out
+def _not_detached(bmean, zmean, bvalid, kend):  # pragma: no cover - compiled
+    """Whether the probe never let go: the lowest block is the last one and the force still falls
+    there at more than half the rate of the contact line at the start (the ramp ended in contact)."""
+    km, low = 0, np.inf
+    for k in range(bmean.shape[0]):
+        v = bmean[k] if bvalid[k] else np.inf
+        if v < low:
+            km, low = k, v
+    k2 = min(2, kend)
+    s_start = (bmean[k2] - bmean[0]) / (zmean[k2] - zmean[0])
+    ke2 = max(kend - 2, 0)
+    s_end = (bmean[kend] - bmean[ke2]) / (zmean[kend] - zmean[ke2])
+    return (km >= kend) and (s_start < 0) and (s_end < 0.5 * s_start)
+
+
+@njit(**_JIT)
+def _noise(zmean, kend, b, slope, sigma_line, var_blocks):  # pragma: no cover - compiled
+    """Noise at full resolution (:mod:`afmpipe.pulloff.baseline`): the within-block variance of the
+    last blocks ``var_blocks`` less the baseline's tilt across a block (the white part), plus the
+    excess variance of the free block means about the line (``sigma_line``: the low-frequency part).
+    Returns (sigma, var_w, var_lf)."""
+    dz = abs(zmean[kend] - zmean[0]) / max(kend, 1) / b  # z step per sample
+    if not np.isfinite(dz):
+        dz = 0.0
+    tilt = (slope * dz) ** 2 * (b * b - 1) / 12.0 * b / (b - 1)
+    total, used = 0.0, 0
+    for q in range(var_blocks.shape[0]):
+        v = var_blocks[q] - tilt
+        if np.isfinite(v):
+            total = v if used == 0 else total + v
+            used += 1
+    var_w = _nanmax2(total / used if used > 0 else np.nan, 0.0)
+    var_lf = _nanmax2(sigma_line**2 - var_w / b, 0.0)
+    return math.sqrt(var_w + var_lf), var_w, var_lf
 
 
 @njit(**_JIT)
@@ -1002,7 +1010,7 @@ def approach_means(y, z, first, n_app, width, m, m_max):  # pragma: no cover - c
 
 # ------------------------------------------------------------------------------ saturation (7)
 @njit(**_JIT)
-def _rail_run(y, ok, m, lowest):  # pragma: no cover - compiled
+def _rail_run(y, ok, m, lowest, P):  # pragma: no cover - compiled
     """The longest run of valid ``y[:m]`` equal to their least (``lowest``) or greatest; 0 where fewer
     than ``RAIL_RUN`` samples equal it (no rail to look at closely). One pass finds the extreme and
     counts its samples (the greatest as the least of -y: negation is exact); only a row with enough
@@ -1016,7 +1024,7 @@ def _rail_run(y, ok, m, lowest):  # pragma: no cover - compiled
                 ext, count = v, 1
             elif v == ext:
                 count += 1
-    if count < RAIL_RUN:
+    if count < P[_RAIL_RUN]:
         return 0.0
     run = best = 0
     for j in range(m):
@@ -1046,32 +1054,27 @@ def _equal_run(yr, i, start, width, lr):  # pragma: no cover - compiled
 
 
 @njit(**_JIT)
-def saturated(yr, kend, b, rail_bottom):  # pragma: no cover - compiled
-    """Per curve, a detector rail (:func:`afmpipe.pulloff.flags.saturated`): the bottom's run
-    ``rail_bottom`` (from :func:`window_level`) or the run of samples equal to the greatest of the
-    retract's first two blocks, at least ``RAIL_RUN`` long and ``RAIL_QUANTISATION`` times the
-    longest run of equal neighbours in the last two blocks (plus one)."""
-    n, lr = yr.shape
+def _saturated(yr, i, kend, b, rail_bottom, P, head, ok):  # pragma: no cover - compiled
+    """A detector rail on row ``i`` (:mod:`afmpipe.pulloff.flags`): the bottom's run ``rail_bottom``
+    (from :func:`_window_level`) or the run of samples equal to the greatest of the retract's first
+    two blocks, at least ``RAIL_RUN`` long and ``RAIL_QUANTISATION`` times the longest run of equal
+    neighbours in the last two blocks (plus one). ``head`` / ``ok``: scratch of ``2 b``."""
+    lr = yr.shape[1]
     m = min(2 * b, lr)
-    out = np.zeros(n, dtype=np.bool_)
-    head = np.empty(m)
-    ok = np.empty(m, dtype=np.bool_)
-    for i in range(n):
-        for j in range(m):
-            head[j] = yr[i, j]
-            ok[j] = np.isfinite(head[j])
-        run_top = _rail_run(head, ok, m, False)
-        if run_top == 0.0 and rail_bottom[i] == 0.0:
-            continue
-        same = _equal_run(yr, i, max(kend[i] - 1, 0) * b, 2 * b, lr)
-        need = max(RAIL_RUN, RAIL_QUANTISATION * (same + 1))
-        out[i] = rail_bottom[i] >= need or run_top >= need
-    return out
+    for j in range(m):
+        head[j] = yr[i, j]
+        ok[j] = np.isfinite(head[j])
+    run_top = _rail_run(head, ok, m, False, P)
+    if run_top == 0.0 and rail_bottom == 0.0:
+        return False
+    same = _equal_run(yr, i, max(kend - 1, 0) * b, 2 * b, lr)
+    need = max(P[_RAIL_RUN], P[_RAIL_QUANTISATION] * (same + 1))
+    return rail_bottom >= need or run_top >= need
 
 
 # ---------------------------------------------------------------------------------- contact (7)
 @njit(**_JIT)
-def _contact_line(zmean0, bmean0, bvalid, span, depth, sig_b):  # pragma: no cover - compiled
+def _contact_line(zmean0, bmean0, bvalid, span, depth, sig_b, P):  # pragma: no cover - compiled
     """Whether the coarse blocks before ``span`` fall along a least-squares line (a contact line) over
     at least three blocks, by ``2 CONTACT_SIGMA`` sigmas of the fall and by more than ``depth``."""
     nb = zmean0.shape[0]
@@ -1096,141 +1099,312 @@ def _contact_line(zmean0, bmean0, bvalid, span, depth, sig_b):  # pragma: no cov
     dz = zmean0[min(span, nb - 1)] - zmean0[0]
     fall = -slope * dz
     sd = sig_b * abs(dz) / math.sqrt(sxx if sxx > 0 else np.inf)
-    return (span >= 3) and (fall > 2 * CONTACT_SIGMA * sd) and (fall > depth)
+    return (span >= 3) and (fall > 2 * P[_CONTACT_SIGMA] * sd) and (fall > depth)
 
 
 @njit(**_JIT)
-def contact(yr, zr, m, fz, zmean0, bmean0, bvalid, b, line, end_force, end_baseline, m_app, var_w, var_lf,
-            kf, depth, level):  # pragma: no cover - compiled
-    """Repulsive contact per curve (:func:`afmpipe.pulloff.flags.contact`, whose docstring gives the
-    tests): the start of the retract (the line through its first ``m`` samples at the first) against
-    the free baseline at the deepest level and the approach's baseline; the approach's end
-    against its own baseline; a contact line down to the deepest level. ``line`` N x 7 as
-    :func:`free_baseline`'s. Returns (contact force, touched, touched by the approach alone)."""
-    n, lr = yr.shape
-    mm = 1
-    for i in range(n):
-        mm = max(mm, m[i])
+def _contact(yr, zr, i, m, mm, fz, zmean0, bmean0, bvalid, b, line, end_force, end_baseline, m_app, var_w,
+             var_lf, kf, depth, level, P, ty, tok):  # pragma: no cover - compiled
+    """Repulsive contact of row ``i`` (:mod:`afmpipe.pulloff.flags`, whose docstring gives the tests):
+    the start of the retract (the line through its first ``m`` samples at the first; ``mm`` the
+    largest ``m`` of the call, the scratch rows' ``ty`` / ``tok`` length) against the free baseline
+    at the deepest level and the approach's baseline; the approach's end against its own baseline;
+    a contact line down to the deepest level. ``line`` as :func:`_free_baseline`'s. Returns
+    (contact force, touched, touched by the approach alone)."""
+    lr = yr.shape[1]
     half = 0.5 * (mm - 1)
-    force = np.empty(n)
-    touched = np.empty(n, dtype=np.bool_)
-    by_app = np.empty(n, dtype=np.bool_)
-    ty = np.empty(mm)
-    tok = np.empty(mm, dtype=np.bool_)
-    for i in range(n):
-        cnt = 0
-        for j in range(mm):
-            ty[j] = yr[i, j] if j < lr else 0.0
-            tok[j] = j < lr and j < m[i] and np.isfinite(ty[j]) and np.isfinite(zr[i, j])
-            cnt += 1 if tok[j] else 0
-        start = _line_end(ty, tok, mm, 0.0, half)
-        y0, slope, x0, sw, sxx, sigma = line[i, 0], line[i, 1], line[i, 2], line[i, 3], line[i, 4], line[i, 5]
-        z_ref = fz[i, kf[i]]  # the baseline where the level is (a noisy slope carried to the start
-        if not np.isfinite(z_ref):  # would move the reference by much)
-            z_ref = zmean0[i, 0]
-        above_ret = start - _fmax(y0 + slope * (z_ref - x0), end_baseline[i])
-        above_app = end_force[i] - end_baseline[i]
-        dep = depth[i] if np.isfinite(depth[i]) else 0.0
-        adhesion = _fmax(dep, level[i] if np.isfinite(level[i]) else 0.0)
-        least = CONTACT_FRACTION * max(adhesion, 0.0)
-        # the approach's far baseline is a line through two blocks carried to the end: twice as far
-        # from the middle block as from the far one (a variance of about 5 block variances)
-        var_app = 4 * var_w[i] / m_app[i] + var_lf[i] + 5 * (var_w[i] / b + var_lf[i])
-        app = above_app > _fmax(CONTACT_SIGMA * math.sqrt(var_app), least)
-        lever = (z_ref - x0) ** 2 / (sxx if sxx > 0 else np.inf)
-        var_ref = sigma**2 * (1.0 / _nanmax2(sw, 1e-300) + lever) + LF_EXTRAPOLATION * var_lf[i]
-        sd_start = math.sqrt(4 * var_w[i] / cnt + var_lf[i] + var_ref)
-        falls = (above_ret > _fmax(sd_start, least)) and _contact_line(
-            zmean0[i], bmean0[i], bvalid[i], kf[i] // FINE, depth[i], math.sqrt(var_w[i] / b + var_lf[i]))
-        touched[i] = app or (above_ret > _fmax(CONTACT_SIGMA * sd_start, least)) or falls
-        by_app[i] = app
-        force[i] = _fmax(above_ret, above_app)
-    return force, touched, by_app
+    cnt = 0
+    for j in range(mm):
+        ty[j] = yr[i, j] if j < lr else 0.0
+        tok[j] = j < lr and j < m and np.isfinite(ty[j]) and np.isfinite(zr[i, j])
+        cnt += 1 if tok[j] else 0
+    start = _line_end(ty, tok, mm, 0.0, half)
+    y0, slope, x0, sw, sxx, sigma = line[0], line[1], line[2], line[3], line[4], line[5]
+    z_ref = fz[kf]  # the baseline where the level is (a noisy slope carried to the start
+    if not np.isfinite(z_ref):  # would move the reference by much)
+        z_ref = zmean0[0]
+    above_ret = start - _fmax(y0 + slope * (z_ref - x0), end_baseline)
+    above_app = end_force - end_baseline
+    dep = depth if np.isfinite(depth) else 0.0
+    adhesion = _fmax(dep, level if np.isfinite(level) else 0.0)
+    least = P[_CONTACT_FRACTION] * max(adhesion, 0.0)
+    # the approach's far baseline is a line through two blocks carried to the end: twice as far
+    # from the middle block as from the far one (a variance of about 5 block variances)
+    var_app = 4 * var_w / m_app + var_lf + 5 * (var_w / b + var_lf)
+    app = above_app > _fmax(P[_CONTACT_SIGMA] * math.sqrt(var_app), least)
+    lever = (z_ref - x0) ** 2 / (sxx if sxx > 0 else np.inf)
+    var_ref = sigma**2 * (1.0 / _nanmax2(sw, 1e-300) + lever) + P[_LF_EXTRAPOLATION] * var_lf
+    sd_start = math.sqrt(4 * var_w / cnt + var_lf + var_ref)
+    falls = (above_ret > _fmax(sd_start, least)) and _contact_line(
+        zmean0, bmean0, bvalid, kf // int(P[_FINE]), depth, math.sqrt(var_w / b + var_lf), P)
+    touched = app or (above_ret > _fmax(P[_CONTACT_SIGMA] * sd_start, least)) or falls
+    return _fmax(above_ret, above_app), touched, app
 
 
 # ------------------------------------------------------------------------------------ noise (4)
 @njit(**_JIT)
-def tail_variance(yr, kend, b, n_tail):  # pragma: no cover - compiled
-    """Per curve, the variance of the valid samples within each of the last ``n_tail`` coarse blocks
-    (N x n_tail; raw moments about each block's first valid sample, so an offset does not cancel;
+def _tail_variance(yr, i, kend, b, n_tail, var):  # pragma: no cover - compiled
+    """Row ``i``'s variance of the valid samples within each of its last ``n_tail`` coarse blocks
+    (into ``var``; raw moments about each block's first valid sample, so an offset does not cancel;
     NaN for fewer than two samples), and the white noise of one sample from the quieter block (the
-    least finite, non-negative variance; NaN for none), as :func:`afmpipe.pulloff.baseline.noise`
-    needs them."""
-    n, lr = yr.shape
-    var = np.empty((n, n_tail))
-    quiet = np.empty(n)
-    for i in range(n):
-        least = np.inf
-        start = max(kend[i] - (n_tail - 1), 0) * b
-        for q in range(n_tail):
-            first = np.nan
-            s = ss = 0.0
-            cnt = 0
-            for k in range(b):
-                col = start + q * b + k
-                if col < lr and np.isfinite(yr[i, col]):
-                    if cnt == 0:
-                        first = yr[i, col]
-                    d = yr[i, col] - first
-                    s += d
-                    ss += d * d
-                    cnt += 1
-            v = (ss - s * s / cnt) / (cnt - 1)
-            var[i, q] = v
-            if np.isfinite(v) and v >= 0 and v < least:
-                least = v
-        quiet[i] = math.sqrt(least) if np.isfinite(least) else np.nan
-    return var, quiet
+    least finite, non-negative variance; NaN for none): a jump in one would inflate their mean
+    variance, and a quantised export defeats estimates from sample steps."""
+    lr = yr.shape[1]
+    least = np.inf
+    start = max(kend - (n_tail - 1), 0) * b
+    for q in range(n_tail):
+        first = np.nan
+        s = ss = 0.0
+        cnt = 0
+        for k in range(b):
+            col = start + q * b + k
+            if col < lr and np.isfinite(yr[i, col]):
+                if cnt == 0:
+                    first = yr[i, col]
+                d = yr[i, col] - first
+                s += d
+                ss += d * d
+                cnt += 1
+        v = (ss - s * s / cnt) / (cnt - 1)
+        var[q] = v
+        if np.isfinite(v) and v >= 0 and v < least:
+            least = v
+    return math.sqrt(least) if np.isfinite(least) else np.nan
 
 
 @njit(**_JIT)
-def level_only(lines, zmean0, bmean0, bvalid, kend, k_free, z_to):  # pragma: no cover - compiled
-    """The free part's median block level without a slope (:func:`afmpipe.pulloff.baseline.level_only`)
-    where the part is too short for its slope to be carried to ``z_to``: farther than
-    ``LEVER_SPANS`` times its length (plus a block) from its centre. ``lines`` N x 7 as
-    :func:`free_baseline`'s; returns (the lines, where the level alone was taken)."""
-    n, nb = bmean0.shape
-    out = lines.copy()
-    short = np.zeros(n, dtype=np.bool_)
-    buf = np.empty(nb)
-    mask = np.empty(nb, dtype=np.bool_)
-    for i in range(n):
-        span = zmean0[i, kend[i]] - zmean0[i, min(k_free[i], kend[i])]
-        reach = abs(lines[i, 2] - z_to[i])
-        if not reach > LEVER_SPANS * (abs(span) + abs(zmean0[i, 1] - zmean0[i, 0])):
-            continue
-        for k in range(nb):
-            mask[k] = bvalid[i, k] and k >= k_free[i]
-        level = _masked_median(bmean0[i], mask, buf)
-        short[i] = True
-        out[i, 0] = level if np.isfinite(level) else lines[i, 0]
-        out[i, 1] = 0.0
-        out[i, 4] = np.inf
-    return out, short
+def _level_only(line, zmean0, bmean0, bvalid, kend, k_free, z_to, P, buf, mask):  # pragma: no cover
+    """The free part's median block level without a slope (:mod:`afmpipe.pulloff.baseline`), written
+    into ``line``, where the part is too short for its slope to be carried to ``z_to`` (the deepest
+    level): farther than ``LEVER_SPANS`` times its length (plus a block) from its centre. Returns
+    whether the level alone was taken."""
+    nb = bmean0.shape[0]
+    span = zmean0[kend] - zmean0[min(k_free, kend)]
+    reach = abs(line[2] - z_to)
+    if not reach > P[_LEVER_SPANS] * (abs(span) + abs(zmean0[1] - zmean0[0])):
+        return False
+    for k in range(nb):
+        mask[k] = bvalid[k] and k >= k_free
+    level = _masked_median(bmean0, mask, buf)
+    line[0] = level if np.isfinite(level) else line[0]
+    line[1] = 0.0
+    line[4] = np.inf
+    return True
 
 
 # ----------------------------------------------------------------------------------- events (6)
 @njit(**_JIT)
-def single_rise(br, k_free, thr, share):  # pragma: no cover - compiled
-    """Per curve, whether its coarse blocks less the baseline (``br``) show at most one rise that could
-    be an event (:func:`afmpipe.pulloff.events._single`): a lag-2 rise or a second difference of
+def _single_rise(bmean, zmean, line, k_free, thr, share, br):  # pragma: no cover - compiled
+    """Whether a curve's coarse blocks less the baseline (written into ``br``) show at most one rise
+    that could be an event (:mod:`afmpipe.pulloff.events`): a lag-2 rise or a second difference of
     ``share`` x ``thr``, from a block below the baseline by as much, before two blocks into the free
-    part, in one run of at most three blocks."""
-    n, nb = br.shape
-    out = np.empty(n, dtype=np.bool_)
+    part, in one run of at most three blocks. Their only event is the deepest level's own jump,
+    and the fine blocks need no look."""
+    nb = bmean.shape[0]
+    for k in range(nb):
+        br[k] = bmean[k] - (line[0] + line[1] * (zmean[k] - line[2]))
+    low = share * thr
+    lim = k_free + 2 if k_free > 0 else nb
+    runs = total = 0
+    prev = False
+    for k in range(1, nb - 1):
+        lag2 = br[k + 1] - br[k - 1]
+        bend = br[k + 1] - 2 * br[k] + br[k - 1]
+        cand = ((lag2 > low) or (bend > low)) and (br[k - 1] < -low) and k < lim
+        if cand:
+            total += 1
+            if not prev:
+                runs += 1
+        prev = cand
+    return runs <= 1 and total <= 3
+
+
+@njit(**_JIT)
+def _rises(fr, fine, ev):  # pragma: no cover - compiled
+    """At each fine-block boundary j (between blocks j-1 and j) of ``fr`` (the fine-block means less
+    the baseline): the mean of the next ``fine`` blocks minus the mean of the previous ones (the
+    level's step, into ``ev[0]``), the same with each side a line extrapolated to the boundary (a
+    step on a slope: a stretching neck, a contact line; ``ev[1]``), the mean before it (``ev[2]``)
+    and the line before it at the boundary (``ev[3]``); NaN where a side is short or holds an
+    invalid block. From running sums of the blocks and of the blocks times their index."""
+    nf = fr.shape[0]
+    w = fine
+    c0, c1, cn, mean, slope = ev[4], ev[5], ev[6], ev[7], ev[8]
+    c0[0] = c1[0] = cn[0] = 0.0
+    for j in range(nf):
+        ok = np.isfinite(fr[j])
+        v = fr[j] if ok else 0.0
+        c0[j + 1] = c0[j] + v
+        c1[j + 1] = c1[j] + v * j
+        cn[j + 1] = cn[j] + (1.0 if ok else 0.0)
+    m = nf - w + 1
+    xbar, sxx = w / 2.0, w * (w * w - 1) / 12.0
+    for t in range(m):
+        s0 = c0[t + w] - c0[t]
+        s1 = c1[t + w] - c1[t] - t * s0
+        if cn[t + w] - cn[t] != w:
+            s0 = s1 = np.nan
+        # the least-squares line through points 0.5 .. w-0.5, at 0 (after) and at w (before, mirrored)
+        slope[t] = (s1 + 0.5 * s0 - xbar * s0) / sxx
+        mean[t] = s0 / w
+    for j in range(nf):
+        am = mean[j] if j < m else np.nan
+        al = mean[j] - xbar * slope[j] if j < m else np.nan
+        bm = mean[j - w] if j >= w else np.nan
+        bl = mean[j - w] + xbar * slope[j - w] if j >= w else np.nan
+        ev[0, j], ev[1, j], ev[2, j], ev[3, j] = am - bm, al - bl, bm, bl
+
+
+@njit(**_JIT)
+def _fine_events(fmean, fz, line, k_free, kf, f_crit, thr_m, thr_l, fine, ev):  # pragma: no cover
+    """The fine-block look of the events (:mod:`afmpipe.pulloff.events`) on one curve: an event is a
+    boundary where the level's or the lines' rise (:func:`_rises`) exceeds its threshold from below
+    the baseline, before one coarse block into the free part, the largest within ``fine`` blocks
+    either side (of equal neighbours, the first: a quantised export). Returns (count, f_last: the
+    adhesion before the last rupture, z_last: its height, whether the last is the deepest level's
+    own jump). ``ev``: 10 scratch rows of ``nf + 1``."""
+    nf = fmean.shape[0]
+    fr = ev[9]
+    for j in range(nf):
+        fr[j] = fmean[j] - (line[0] + line[1] * (fz[j] - line[2]))
+    _rises(fr[:nf], fine, ev)
+    score = ev[4]  # the running sums are spent: their rows hold the scores
+    lim = fine * (k_free + 1) if k_free > 0 else nf
+    for j in range(nf):
+        sc = _fmax(ev[0, j] / thr_m, ev[1, j] / thr_l)
+        cond = (sc > 1) and (ev[2, j] < -thr_m) and j < lim
+        score[j] = sc if cond else -np.inf
+    count, jp = 0, 0
+    for j in range(nf):  # a peak: finite, the largest within `fine` either side, not its left twin
+        v = score[j]
+        if not np.isfinite(v) or (j > 0 and v == score[j - 1]):
+            continue
+        top = True
+        for q in range(max(j - fine, 0), min(j + fine + 1, nf)):
+            if score[q] > v:
+                top = False
+                break
+        if top:
+            count += 1
+            jp = j
+    deepest_last = count == 0 or (jp - kf <= fine + 1)
+    if deepest_last:
+        return count, f_crit, np.nan, True
+    z_jump = 0.5 * (fz[max(jp - 1, 0)] + fz[jp])
+    # the adhesion before the last rupture: the line through the blocks before it, at the boundary
+    # (a stretching tooth is deepest where it ruptures; the rupture may lie in block jp - 1)
+    return count, _fmax(-ev[3, jp], -ev[3, max(jp - 1, 0)]), z_jump, False
+
+
+# ------------------------------------------------------------------------------- one curve, fused
+#: The per-curve values :func:`pulloff_rows` writes, in the order of its output's columns (the
+#: deepest level's first, as :data:`WINDOW_RESULTS`).
+COLUMNS = WINDOW_RESULTS + ("kf", "block_depth", "y0", "slope", "x0", "sw", "sxx", "line_sigma", "plain_at",
+                            "flat", "sigma", "var_w", "var_lf", "n_events", "f_last", "z_last",
+                            "last_is_deepest", "contact_force", "touched", "touched_app", "stuck", "too_few",
+                            "saturated")
+_N_TAIL = 2  # blocks at the far end whose within-block variance gives the white noise
+
+
+@njit(**_JIT)
+def _events(fmean, fz, bmean, zmean, line, k_free, kf, f_crit, sig_f, event_sigma, event_fraction, fine,
+            P, br, ev):  # pragma: no cover - compiled
+    """The rupture events of one curve (:mod:`afmpipe.pulloff.events`): their thresholds, the coarse
+    test (:func:`_single_rise`) and, where it sees more than one rise, the fine look
+    (:func:`_fine_events`). Returns (count, f_last, z_last, last_is_deepest)."""
+    sig = sig_f if np.isfinite(sig_f) else 0.0
+    least = event_fraction * abs(f_crit if np.isfinite(f_crit) else 0.0)
+    edge_gain = math.sqrt(1.0 / fine + (fine / 2.0) ** 2 / (fine * (fine * fine - 1) / 12.0))
+    thr_m = _nanmax2(event_sigma * math.sqrt(2.0 / fine) * sig, least)
+    thr_l = _nanmax2(event_sigma * math.sqrt(2.0) * edge_gain * sig, least)
+    count, f_last, z_last, deepest_last = 1, f_crit, np.nan, True
+    if not _single_rise(bmean, zmean, line, k_free, thr_m, P[_COARSE_SHARE], br):
+        count, f_last, z_last, deepest_last = _fine_events(fmean, fz, line, k_free, kf, f_crit, thr_m, thr_l,
+                                                           fine, ev)
+    if np.isfinite(f_crit) and f_crit > 0:
+        count = max(count, 1)
+    return count, f_last, z_last, deepest_last
+
+
+@njit(**_JIT)
+def pulloff_rows(yr, zr, b, nb, fit, event_sigma, event_fraction, m_ret, m_app, end_force, end_baseline, P,
+                 out):  # pragma: no cover - compiled
+    """Every step of the pull-off on each curve in turn, while its rows are in the CPU cache.
+
+    Parameters
+    ----------
+    yr, zr
+        The retracts (N x Lr, contact -> free), each analysed as ``nb`` coarse blocks of ``b``
+        samples.
+    fit
+        Method ``"fit"`` (True) or ``"min"`` (False).
+    event_sigma, event_fraction
+        The smallest rupture event (:func:`afmpipe.pulloff.pulloff_arrays`).
+    m_ret, m_app
+        Samples compared for contact at the retract's start and the approach's end.
+    end_force, end_baseline
+        The approach's end and its far baseline there (NaN without an approach).
+    P
+        The settings vector (:func:`settings_vector`).
+    out
+        N x len(:data:`COLUMNS`), receives the per-curve values (flags as 0/1).
+
+    Notes
+    -----
+    The steps, in the order of :mod:`afmpipe.pulloff`: the block pass (:func:`_block_row`),
+    ``not_detached`` (:func:`_not_detached`), the far end's noise (:func:`_tail_variance`), the free
+    baseline (:func:`_free_baseline`), its level alone where its slope cannot be carried
+    (:func:`_level_only`), the noise (:func:`_noise`), the deepest block and level
+    (:func:`_deepest_block`, :func:`_window_level`), saturation (:func:`_saturated`), the events
+    (:func:`_events`) and contact (:func:`_contact`). Scratch rows are allocated once per call.
+    """
+    n = yr.shape[0]
+    fine = int(P[_FINE])
+    bf, nf = b // fine, nb * fine
+    width = int(P[_WINDOW_BLOCKS]) * b
+    mm = 1
     for i in range(n):
-        low = share * thr[i]
-        lim = k_free[i] + 2 if k_free[i] > 0 else nb
-        runs = total = 0
-        prev = False
-        for k in range(1, nb - 1):
-            lag2 = br[i, k + 1] - br[i, k - 1]
-            bend = br[i, k + 1] - 2 * br[i, k] + br[i, k - 1]
-            cand = ((lag2 > low) or (bend > low)) and (br[i, k - 1] < -low) and k < lim
-            if cand:
-                total += 1
-                if not prev:
-                    runs += 1
-            prev = cand
-        out[i] = runs <= 1 and total <= 3
-    return out
+        mm = max(mm, m_ret[i])
+    fmean, fz = np.empty(nf), np.empty(nf)
+    bmean, zmean, bmean0, zmean0, br = np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb)
+    bvalid = np.empty(nb, dtype=np.bool_)
+    fk = np.empty((8, nb))  # scratch rows of the baseline: median buffer, far line, residuals, weights, ...
+    bk = np.empty((7, nb), dtype=np.bool_)  # its scratch masks
+    first, line_far, line, plain = np.empty(7), np.empty(7), np.empty(7), np.empty(7)
+    var_blocks = np.empty(_N_TAIL)
+    ws = np.empty((6, width + 1))
+    wok = np.empty(width, dtype=np.bool_)
+    sm = np.empty(33)  # the power sums (9), their raw moments (8), the hinge's sums (16)
+    lev = np.empty(7)
+    head, hok = np.empty(2 * b), np.empty(2 * b, dtype=np.bool_)
+    ty, tok = np.empty(mm), np.empty(mm, dtype=np.bool_)
+    ev = np.empty((10, nf + 1))
+    for i in range(n):
+        kend = _block_row(yr, zr, i, bf, nf, fine, fmean, fz, bmean, zmean, bmean0, zmean0, bvalid)
+        stuck = _not_detached(bmean, zmean, bvalid, kend)
+        sig_bw = _tail_variance(yr, i, kend, b, _N_TAIL, var_blocks) / math.sqrt(b)  # a block mean's
+        sig_bw = sig_bw if np.isfinite(sig_bw) else 0.0  # white noise
+        k_free, too_few = _free_baseline(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma,
+                                         event_fraction, P, fk, bk, first, line_far, line, plain)
+        kf0, _ = _deepest_block(fmean, fz, line[0], line[1], line[2], k_free, nf, fine)
+        flat = _level_only(line, zmean0, bmean0, bvalid, kend, k_free, fz[kf0], P, fk[0], bk[0])
+        sigma, var_w, var_lf = _noise(zmean, kend, b, line[1], line[5], var_blocks)
+        kf, depth0 = _deepest_block(fmean, fz, line[0], line[1], line[2], k_free, nf, fine)
+        _window_level(yr, zr, i, kend, b, bf, kf, line, sigma, var_w, var_lf, depth0, fit, P, ws, wok, sm,
+                      lev)
+        f_crit = lev[0]
+        count, f_last, z_last, deepest_last = _events(fmean, fz, bmean, zmean, line, k_free, kf, f_crit,
+                                                      math.sqrt(var_w / bf + var_lf), event_sigma,
+                                                      event_fraction, fine, P, br, ev)
+        force, touched, by_app = _contact(yr, zr, i, m_ret[i], mm, fz, zmean0, bmean0, bvalid, b, line,
+                                          end_force[i], end_baseline[i], m_app[i], var_w, var_lf, kf, depth0,
+                                          f_crit, P, ty, tok)
+        row = out[i]
+        row[:7] = lev
+        row[7], row[8] = kf, depth0
+        row[9:15] = line[:6]
+        row[15] = plain[0] + plain[1] * (lev[1] - plain[2])
+        row[16], row[17], row[18], row[19] = flat, sigma, var_w, var_lf
+        row[20], row[21], row[22], row[23] = count, f_last, z_last, deepest_last
+        row[24], row[25], row[26], row[27], row[28] = force, touched, by_app, stuck, too_few
+        row[29] = _saturated(yr, i, kend, b, lev[6], P, head, hok)

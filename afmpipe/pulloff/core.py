@@ -8,19 +8,15 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ..curves import QUALITY_FLAGS
-from .baseline import free_baseline, level_only, noise, not_detached, tail_noise
-from .blocks import block_size, block_statistics
-from .events import rupture_events
-from .flags import contact, saturated
-from .levels import deepest_block, deepest_level
-from .segments import Approach, approach_ends, retract_block
+from . import settings
+from .blocks import block_size
+from .segments import Approach, approach_ends, contact_samples, retract_block
 from .settings import (
     CHUNK,
     DEFAULT_EVENT_FRACTION,
     DEFAULT_EVENT_SIGMA,
     DEFAULT_METHOD,
     DEFAULT_MIN_SNR,
-    LF_EXTRAPOLATION,
     METHODS,
     MIN_APPROACH,
     MIN_BLOCKS,
@@ -45,56 +41,55 @@ def _empty_result(n: int) -> dict[str, np.ndarray]:
 
 
 def _core(yr, zr, b: int, nb: int, app: Approach, nret, method: str, event_fraction: float,
-          event_sigma: float) -> dict[str, np.ndarray]:
-    """Pull-off of one chunk of retracts (N x Lr, contact -> free; ``nb`` blocks of ``b`` samples)."""
-    blk = block_statistics(yr, zr, b, nb)
-    quality = np.zeros(yr.shape[0], dtype=np.uint16)
-    stuck = not_detached(blk)
-    var_blocks, quiet = tail_noise(blk)
-    sig_bw = quiet / np.sqrt(b)  # the white noise of a block mean
-    line, k_free, too_few, plain = free_baseline(blk, np.where(np.isfinite(sig_bw), sig_bw, 0.0),
-                                                 event_sigma, event_fraction)
-    line, flat = level_only(blk, line, k_free, blk.fz[blk.rows, deepest_block(blk, line, k_free)[0]])
-    nz = noise(blk, line, var_blocks)
-    lev = deepest_level(blk, line, k_free, nz.sigma, nz.var_w, nz.var_lf, method)
-    quality[saturated(blk, lev)] |= _F["saturated"]
-    f_crit = lev.depth
+          event_sigma: float, P: np.ndarray) -> dict[str, np.ndarray]:
+    """Pull-off of one chunk of retracts (N x Lr, contact -> free; ``nb`` blocks of ``b`` samples):
+    every step of each curve in one compiled pass (:func:`afmpipe.pulloff._kernels.pulloff_rows`),
+    then the flags and the uncertainty from its few numbers per curve."""
+    from ._kernels import COLUMNS, pulloff_rows
+
+    f = np.ascontiguousarray
+    res = np.empty((yr.shape[0], len(COLUMNS)))
+    pulloff_rows(yr, zr, b, nb, method == "fit", float(event_sigma), float(event_fraction),
+                 f(contact_samples(nret), dtype=np.int64), f(contact_samples(app.n), dtype=np.int64),
+                 f(app.end_force, dtype=float), f(app.end_baseline, dtype=float), P, res)
+    c = dict(zip(COLUMNS, res.T, strict=True))
+    flag = {k: c[k] != 0 for k in ("sharp", "flat", "last_is_deepest", "touched", "touched_app", "stuck",
+                                   "too_few", "saturated")}
+    quality = np.where(flag["saturated"], _F["saturated"], 0).astype(np.uint16)
+    f_crit, z = c["depth"], c["z"]
+    baseline = c["y0"] + c["slope"] * (z - c["x0"])
     with np.errstate(invalid="ignore", divide="ignore"):
-        lever = (lev.z - line.x0) ** 2 / np.where(line.sxx > 0, line.sxx, np.inf)
-        var_base = line.sigma**2 * (1.0 / np.maximum(line.sw, 1e-300) + lever)
+        lever = (z - c["x0"]) ** 2 / np.where(c["sxx"] > 0, c["sxx"], np.inf)
+        var_base = c["line_sigma"] ** 2 * (1.0 / np.maximum(c["sw"], 1e-300) + lever)
         # the baseline's model: where the far half's line replaced the whole free part's, the
         # difference counts (a level alone replaces a slope the free part cannot carry: no doubt)
-        var_model = np.where(flat, 0.0, (line.at(lev.z) - plain.at(lev.z)) ** 2)
-        err = np.sqrt(var_base + var_model + lev.var + LF_EXTRAPOLATION * nz.var_lf)
-        snr = f_crit / lev.noise
-        sig_f = np.sqrt(nz.var_w / blk.bf + nz.var_lf)
-    ev = rupture_events(blk, line, k_free, lev.kf, f_crit, sig_f, event_fraction, event_sigma,
-                        line.below(blk.bmean, blk.zmean))
-    contact_force, touched, touched_app = contact(blk, line, app, nret, nz.var_w, nz.var_lf,
-                                                 lev.kf, lev.block_depth, f_crit)
-    stuck &= touched_app | (app.n < MIN_APPROACH)  # with an approach, a ramp ending in contact touched
-    no_free = too_few & ~stuck
-    no_contact = ~touched & ~stuck
+        var_model = np.where(flag["flat"], 0.0, (baseline - c["plain_at"]) ** 2)
+        err = np.sqrt(var_base + var_model + c["var"] + settings.LF_EXTRAPOLATION * c["var_lf"])
+        snr = f_crit / c["noise"]
+    # with an approach, a ramp ending in contact touched
+    stuck = flag["stuck"] & (flag["touched_app"] | (app.n < MIN_APPROACH))
+    no_free = flag["too_few"] & ~stuck
+    no_contact = ~flag["touched"] & ~stuck
     undefined = stuck | no_free | no_contact
     no_adhesion = ~(snr >= NO_ADHESION_SNR) & ~undefined
-    multiple = (ev.n > 1) & ~undefined & ~no_adhesion
+    multiple = (c["n_events"] > 1) & ~undefined & ~no_adhesion
     for name, bad in (("not_detached", stuck), ("no_free_baseline", no_free), ("no_contact", no_contact),
                       ("no_adhesion", no_adhesion), ("multiple_events", multiple)):
         quality[bad] |= _F[name]
     nan = undefined | no_adhesion
-    detach = np.where(ev.last_is_deepest, np.where(lev.sharp, lev.z_jump, lev.z), ev.z_last)
+    detach = np.where(flag["last_is_deepest"], np.where(flag["sharp"], c["z_jump"], z), c["z_last"])
     return {
         "f_crit": np.where(nan, np.nan, f_crit),
         "f_crit_err": np.where(nan, np.nan, err),
-        "deepest_height": np.where(nan, np.nan, lev.z),
+        "deepest_height": np.where(nan, np.nan, z),
         "detach_height": np.where(nan, np.nan, detach),
-        "f_last": np.where(nan, np.nan, ev.f_last),
-        "noise": nz.sigma,
+        "f_last": np.where(nan, np.nan, c["f_last"]),
+        "noise": c["sigma"],
         "snr": np.where(undefined, np.nan, snr),
-        "n_events": np.where(nan, 0, ev.n),
-        "baseline": line.at(lev.z),
-        "baseline_slope": line.slope,
-        "contact_force": contact_force,
+        "n_events": np.where(nan, 0, c["n_events"]).astype(np.int64),
+        "baseline": baseline,
+        "baseline_slope": c["slope"].copy(),
+        "contact_force": c["contact_force"].copy(),
         "quality": quality,
     }
 
@@ -177,10 +172,13 @@ def pulloff_arrays(
     if not ok.all():
         yr, zr = yr[sel], zr[sel]
     app_sel, nret_sel = Approach(*(a[sel] for a in app)), nret[sel]
+    from ._kernels import settings_vector
+
+    P = settings_vector()  # read once per call: a changed setting changes this result
     def chunk(i: int) -> dict[str, np.ndarray]:  # chunks: the work arrays stay in the CPU cache
         rows = slice(i, i + CHUNK)
         return _core(yr[rows], zr[rows], b, nb, Approach(*(a[rows] for a in app_sel)), nret_sel[rows],
-                     method, event_fraction, event_sigma)
+                     method, event_fraction, event_sigma, P)
 
     parts = _map_chunks(chunk, range(0, yr.shape[0], CHUNK))
     for key in parts[0]:

@@ -103,6 +103,10 @@ WELL_MODEL = 0.003
 #: The window's own noise replaces the free part's where it is this many times larger (ringing).
 LOCAL_NOISE = 1.5
 
+# ----------------------------------------------------------------------------------------- events
+#: The share of the event threshold a coarse rise must reach for the fine blocks to be looked at.
+COARSE_SHARE = 0.35
+
 # ------------------------------------------------------------------------------------------ flags
 #: No adhesion above the noise: F_crit below this many noise sigmas (F_crit is then NaN).
 NO_ADHESION_SNR = 2.0
