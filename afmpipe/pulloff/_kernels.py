@@ -143,8 +143,11 @@ def _deepest_block(fmean, fz, y0, slope, x0, k_free, nf, fine):  # pragma: no co
 @njit(**_JIT)
 def _window(yr, zr, i, w0, width, last_valid, y0, slope, x0, y, ok, yd, c, cn):  # pragma: no cover
     """Fill row ``i``'s window: raw samples ``y`` (the row's nearest sample outside it), ``ok``,
-    ``yd`` detrended by the baseline (0 where invalid), cumulative sums ``c`` and counts ``cn``.
-    Returns (z0, dzw): the height at the first column and per column."""
+    ``yd`` detrended by the baseline (0 where invalid), cumulative sums ``c`` and counts ``cn``; in
+    the same pass, the mean magnitude of the second differences of ``yd`` (a ringing lever's, a
+    jump's or a kink's) and the least valid sample with its count (the bottom's rail,
+    :func:`_rail_length`). Returns (z0, dzw: the height at the first column and per column, the
+    ringing, the least sample, its count)."""
     lr = yr.shape[1]
     ia = min(max(w0, 0), last_valid)
     ib = min(max(w0 + width - 1, 0), last_valid)
@@ -155,6 +158,8 @@ def _window(yr, zr, i, w0, width, last_valid, y0, slope, x0, y, ok, yd, c, cn): 
     db = slope * dzw
     c[0] = 0.0
     cn[0] = 0.0
+    ring = 0.0
+    low, count = np.inf, 0
     for j in range(width):
         col = w0 + j
         v = yr[i, min(max(col, 0), lr - 1)]
@@ -164,16 +169,14 @@ def _window(yr, zr, i, w0, width, last_valid, y0, slope, x0, y, ok, yd, c, cn): 
         yd[j] = (v - b0) - db * j if good else 0.0
         c[j + 1] = c[j] + yd[j]
         cn[j + 1] = cn[j] + (1.0 if good else 0.0)
-    return z0, dzw
-
-
-@njit(**_JIT)
-def _ringing_mean(yd, width):  # pragma: no cover - compiled
-    """Mean magnitude of the second differences (a ringing lever's, a jump's or a kink's)."""
-    s = 0.0
-    for j in range(width - 2):
-        s += abs((yd[j + 2] - yd[j + 1]) - (yd[j + 1] - yd[j]))
-    return s / max(width - 2, 1)
+        if j >= 2:
+            ring += abs((yd[j] - yd[j - 1]) - (yd[j - 1] - yd[j - 2]))
+        if good:
+            if v < low:
+                low, count = v, 1
+            elif v == low:
+                count += 1
+    return z0, dzw, ring / max(width - 2, 1), low, count
 
 
 @njit(**_JIT)
@@ -511,10 +514,12 @@ def _window_level(yr, zr, i, kend, b, bf, kf, line, sigma, var_w, var_lf, depth0
     width = int(P[_WINDOW_BLOCKS]) * b
     ys, yd, c, cn, s, buf = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5]
     w0 = kf * bf + bf // 2 - int(P[_WINDOW_ANCHOR] * width)
-    z0, dzw = _window(yr, zr, i, w0, width, (kend + 1) * b - 1, line[0], line[1], line[2], ys, ok, yd, c, cn)
+    last_valid = (kend + 1) * b - 1
+    z0, dzw, ring, low, n_low = _window(yr, zr, i, w0, width, last_valid, line[0], line[1], line[2], ys, ok,
+                                        yd, c, cn)
     # the noise at the bottom: the window's own where it is LOCAL_NOISE times the free part's
     sig, sig_w = sigma, math.sqrt(var_w)
-    if not _ringing_mean(yd, width) < P[_LOCAL_NOISE] * sigma * _SQRT6 * _SQRT_2_PI:
+    if not ring < P[_LOCAL_NOISE] * sigma * _SQRT6 * _SQRT_2_PI:
         local = _window_noise(yd, ok, width, buf)
         if local > P[_LOCAL_NOISE] * sigma:
             sig, sig_w = local, local
@@ -549,7 +554,7 @@ def _window_level(yr, zr, i, kend, b, bf, kf, line, sigma, var_w, var_lf, depth0
     out[3] = 1.0 if sharp else 0.0
     out[4] = z0 + (last + 0.5) * dzw if sharp else np.nan
     out[5] = sig
-    out[6] = _rail_run(ys, ok, width, True, P)
+    out[6] = _rail_length(ys, ok, width, 1.0, low, n_low, P)
 
 
 # --------------------------------------------------------------------- the free baseline (4)
@@ -1014,7 +1019,7 @@ def _rail_run(y, ok, m, lowest, P):  # pragma: no cover - compiled
     """The longest run of valid ``y[:m]`` equal to their least (``lowest``) or greatest; 0 where fewer
     than ``RAIL_RUN`` samples equal it (no rail to look at closely). One pass finds the extreme and
     counts its samples (the greatest as the least of -y: negation is exact); only a row with enough
-    of them is passed over again for the run."""
+    of them is passed over again for the run (:func:`_rail_length`)."""
     sign = 1.0 if lowest else -1.0
     ext, count = np.inf, 0
     for j in range(m):
@@ -1024,6 +1029,13 @@ def _rail_run(y, ok, m, lowest, P):  # pragma: no cover - compiled
                 ext, count = v, 1
             elif v == ext:
                 count += 1
+    return _rail_length(y, ok, m, sign, ext, count, P)
+
+
+@njit(**_JIT)
+def _rail_length(y, ok, m, sign, ext, count, P):  # pragma: no cover - compiled
+    """The longest run of valid ``y[:m]`` with ``sign y`` equal to ``ext`` (the least of them, found
+    ``count`` times); 0 where ``count`` is under ``RAIL_RUN``."""
     if count < P[_RAIL_RUN]:
         return 0.0
     run = best = 0
