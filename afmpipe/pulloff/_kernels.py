@@ -28,7 +28,9 @@ module imports numba (0.3-0.5 s), so it is imported only when a pull-off is comp
 
 ``error_model="numpy"``: a division by zero gives inf or NaN, as in NumPy, where the result is then
 masked. ``nogil``: the chunks of a force map run on threads
-(:func:`afmpipe.pulloff.core._map_chunks`); a kernel itself is serial.
+(:func:`afmpipe.pulloff.core._map_chunks`); a kernel itself is serial (a ``prange`` over blocks of
+64 curves, each with its own scratch rows, gave the same results and the same time as this thread
+pool on the shared 2-core machine, and cost 30 s more compiling on a machine's first run).
 
 References
 ----------
@@ -1339,6 +1341,57 @@ def _events(fmean, fz, bmean, zmean, line, k_free, kf, f_crit, sig_f, event_sigm
 
 
 @njit(**_JIT)
+def _scratch(b, nb, fine, width, mm):  # pragma: no cover - compiled
+    """The scratch rows of one curve's steps (:func:`_curve`), allocated once per thread."""
+    nf = nb * fine
+    return (np.empty(nf), np.empty(nf), np.empty((5, nb)), np.empty(nb, dtype=np.bool_),
+            np.empty((8, nb)),  # the baseline's rows: median buffer, far line, residuals, weights, ...
+            np.empty((7, nb), dtype=np.bool_),  # its masks
+            np.empty((4, 7)),  # lines: the first round's, the far half's, the baseline, the plain line
+            np.empty(_N_TAIL), np.empty((6, width + 1)), np.empty(width, dtype=np.bool_),
+            np.empty(33),  # the power sums (9), their raw moments (8), the hinge's sums (16)
+            np.empty(7), np.empty(2 * b), np.empty(2 * b, dtype=np.bool_), np.empty(mm),
+            np.empty(mm, dtype=np.bool_), np.empty((10, nf + 1)))
+
+
+@njit(**_JIT)
+def _curve(i, yr, zr, b, nb, fit, event_sigma, event_fraction, m_ret, m_app, end_force, end_baseline, mm, P,
+           row, scratch):  # pragma: no cover - compiled
+    """Every step of the pull-off on curve ``i`` (:func:`pulloff_rows`), its values into ``row``."""
+    fmean, fz, coarse, bvalid, fk, bk, lines, var_blocks, ws, wok, sm, lev, head, hok, ty, tok, ev = scratch
+    bmean, zmean, bmean0, zmean0, br = coarse[0], coarse[1], coarse[2], coarse[3], coarse[4]
+    first, line_far, line, plain = lines[0], lines[1], lines[2], lines[3]
+    fine = int(P[_FINE])
+    bf, nf = b // fine, nb * fine
+    kend = _block_row(yr, zr, i, bf, nf, fine, fmean, fz, bmean, zmean, bmean0, zmean0, bvalid)
+    stuck = _not_detached(bmean, zmean, bvalid, kend)
+    sig_bw = _tail_variance(yr, i, kend, b, _N_TAIL, var_blocks) / math.sqrt(b)  # a block mean's
+    sig_bw = sig_bw if np.isfinite(sig_bw) else 0.0  # white noise
+    k_free, too_few = _free_baseline(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma, event_fraction,
+                                     P, fk, bk, first, line_far, line, plain)
+    kf0, _ = _deepest_block(fmean, fz, line[0], line[1], line[2], k_free, nf, fine)
+    flat = _level_only(line, zmean0, bmean0, bvalid, kend, k_free, fz[kf0], P, fk[0], bk[0])
+    sigma, var_w, var_lf = _noise(zmean, kend, b, line[1], line[5], var_blocks)
+    kf, depth0 = _deepest_block(fmean, fz, line[0], line[1], line[2], k_free, nf, fine)
+    _window_level(yr, zr, i, kend, b, bf, kf, line, sigma, var_w, var_lf, depth0, fit, P, ws, wok, sm, lev)
+    f_crit = lev[0]
+    count, f_last, z_last, deepest_last = _events(fmean, fz, bmean, zmean, line, k_free, kf, f_crit,
+                                                  math.sqrt(var_w / bf + var_lf), event_sigma, event_fraction,
+                                                  fine, P, br, ev)
+    force, touched, by_app = _contact(yr, zr, i, m_ret[i], mm, fz, zmean0, bmean0, bvalid, b, line,
+                                      end_force[i], end_baseline[i], m_app[i], var_w, var_lf, kf, depth0,
+                                      f_crit, P, ty, tok)
+    row[:7] = lev
+    row[7], row[8] = kf, depth0
+    row[9:15] = line[:6]
+    row[15] = plain[0] + plain[1] * (lev[1] - plain[2])
+    row[16], row[17], row[18], row[19] = flat, sigma, var_w, var_lf
+    row[20], row[21], row[22], row[23] = count, f_last, z_last, deepest_last
+    row[24], row[25], row[26], row[27], row[28] = force, touched, by_app, stuck, too_few
+    row[29] = _saturated(yr, i, kend, b, lev[6], P, head, hok)
+
+
+@njit(**_JIT)
 def pulloff_rows(yr, zr, b, nb, fit, event_sigma, event_fraction, m_ret, m_app, end_force, end_baseline, P,
                  out):  # pragma: no cover - compiled
     """Every step of the pull-off on each curve in turn, while its rows are in the CPU cache.
@@ -1363,60 +1416,19 @@ def pulloff_rows(yr, zr, b, nb, fit, event_sigma, event_fraction, m_ret, m_app, 
 
     Notes
     -----
-    The steps, in the order of :mod:`afmpipe.pulloff`: the block pass (:func:`_block_row`),
-    ``not_detached`` (:func:`_not_detached`), the far end's noise (:func:`_tail_variance`), the free
-    baseline (:func:`_free_baseline`), its level alone where its slope cannot be carried
-    (:func:`_level_only`), the noise (:func:`_noise`), the deepest block and level
-    (:func:`_deepest_block`, :func:`_window_level`), saturation (:func:`_saturated`), the events
-    (:func:`_events`) and contact (:func:`_contact`). Scratch rows are allocated once per call.
+    The steps (:func:`_curve`), in the order of :mod:`afmpipe.pulloff`: the block pass
+    (:func:`_block_row`), ``not_detached`` (:func:`_not_detached`), the far end's noise
+    (:func:`_tail_variance`), the free baseline (:func:`_free_baseline`), its level alone where its
+    slope cannot be carried (:func:`_level_only`), the noise (:func:`_noise`), the deepest block
+    and level (:func:`_deepest_block`, :func:`_window_level`), the events (:func:`_events`),
+    contact (:func:`_contact`) and saturation (:func:`_saturated`). The scratch rows are allocated
+    once per call (:func:`_scratch`).
     """
     n = yr.shape[0]
-    fine = int(P[_FINE])
-    bf, nf = b // fine, nb * fine
-    width = int(P[_WINDOW_BLOCKS]) * b
     mm = 1
     for i in range(n):
         mm = max(mm, m_ret[i])
-    fmean, fz = np.empty(nf), np.empty(nf)
-    bmean, zmean, bmean0, zmean0, br = np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb)
-    bvalid = np.empty(nb, dtype=np.bool_)
-    fk = np.empty((8, nb))  # scratch rows of the baseline: median buffer, far line, residuals, weights, ...
-    bk = np.empty((7, nb), dtype=np.bool_)  # its scratch masks
-    first, line_far, line, plain = np.empty(7), np.empty(7), np.empty(7), np.empty(7)
-    var_blocks = np.empty(_N_TAIL)
-    ws = np.empty((6, width + 1))
-    wok = np.empty(width, dtype=np.bool_)
-    sm = np.empty(33)  # the power sums (9), their raw moments (8), the hinge's sums (16)
-    lev = np.empty(7)
-    head, hok = np.empty(2 * b), np.empty(2 * b, dtype=np.bool_)
-    ty, tok = np.empty(mm), np.empty(mm, dtype=np.bool_)
-    ev = np.empty((10, nf + 1))
+    scratch = _scratch(b, nb, int(P[_FINE]), int(P[_WINDOW_BLOCKS]) * b, mm)
     for i in range(n):
-        kend = _block_row(yr, zr, i, bf, nf, fine, fmean, fz, bmean, zmean, bmean0, zmean0, bvalid)
-        stuck = _not_detached(bmean, zmean, bvalid, kend)
-        sig_bw = _tail_variance(yr, i, kend, b, _N_TAIL, var_blocks) / math.sqrt(b)  # a block mean's
-        sig_bw = sig_bw if np.isfinite(sig_bw) else 0.0  # white noise
-        k_free, too_few = _free_baseline(bmean, zmean0, bmean0, bvalid, kend, sig_bw, event_sigma,
-                                         event_fraction, P, fk, bk, first, line_far, line, plain)
-        kf0, _ = _deepest_block(fmean, fz, line[0], line[1], line[2], k_free, nf, fine)
-        flat = _level_only(line, zmean0, bmean0, bvalid, kend, k_free, fz[kf0], P, fk[0], bk[0])
-        sigma, var_w, var_lf = _noise(zmean, kend, b, line[1], line[5], var_blocks)
-        kf, depth0 = _deepest_block(fmean, fz, line[0], line[1], line[2], k_free, nf, fine)
-        _window_level(yr, zr, i, kend, b, bf, kf, line, sigma, var_w, var_lf, depth0, fit, P, ws, wok, sm,
-                      lev)
-        f_crit = lev[0]
-        count, f_last, z_last, deepest_last = _events(fmean, fz, bmean, zmean, line, k_free, kf, f_crit,
-                                                      math.sqrt(var_w / bf + var_lf), event_sigma,
-                                                      event_fraction, fine, P, br, ev)
-        force, touched, by_app = _contact(yr, zr, i, m_ret[i], mm, fz, zmean0, bmean0, bvalid, b, line,
-                                          end_force[i], end_baseline[i], m_app[i], var_w, var_lf, kf, depth0,
-                                          f_crit, P, ty, tok)
-        row = out[i]
-        row[:7] = lev
-        row[7], row[8] = kf, depth0
-        row[9:15] = line[:6]
-        row[15] = plain[0] + plain[1] * (lev[1] - plain[2])
-        row[16], row[17], row[18], row[19] = flat, sigma, var_w, var_lf
-        row[20], row[21], row[22], row[23] = count, f_last, z_last, deepest_last
-        row[24], row[25], row[26], row[27], row[28] = force, touched, by_app, stuck, too_few
-        row[29] = _saturated(yr, i, kend, b, lev[6], P, head, hok)
+        _curve(i, yr, zr, b, nb, fit, event_sigma, event_fraction, m_ret, m_app, end_force, end_baseline, mm,
+               P, out[i], scratch)
