@@ -1,5 +1,6 @@
-"""The vectorised core: :func:`pulloff_arrays` on plain arrays, one chunk of curves at a time through
-the sections of the algorithm (:func:`_core`, in the order of the package docstring)."""
+"""The core: :func:`pulloff_arrays` on plain arrays, one chunk of curves at a time (on threads): every
+step of each curve in one compiled pass (:func:`afmpipe.pulloff._kernels.pulloff_rows`), then the
+flags and the uncertainty from its few numbers per curve (:func:`_core`)."""
 
 from __future__ import annotations
 
