@@ -339,22 +339,26 @@ def sweep(
     out, failures, tally = _solve_grid(grid, chunk, kw, scheduler, progress, sink, base.ca_max)
     seconds = time.perf_counter() - t0
     ds = _to_dataset(grid, out if sink is None else sink.arrays(chunk), chunk if sink is not None else None)
-    ds.attrs.update(_report(grid, ds, failures, base, tally))
-    ds.attrs.update(
-        {
-            "title": "impact sweep",
-            "solver": method,
-            "rtol": float(rtol),
-            "atol": "1e-3 * rtol * state scales (length, speed, energy) per impact",
-            "chunk": chunk,
-            "n_impacts": grid.size,
-            "seconds": seconds,
-            "scheduler": "serial" if scheduler is None else str(scheduler),
-            "base_scene": _scene_record(base),
-            "axes": list(grid.names),
-        }
-    )
+    ds.attrs.update(_report(grid, failures, base, tally))
+    ds.attrs.update(_sweep_attrs(grid, base, method, rtol, chunk, scheduler))
+    ds.attrs["seconds"] = seconds
     return ds
+
+
+def _sweep_attrs(grid: _Grid, base: Scene, method: str, rtol: float, chunk: int, scheduler) -> dict[str, Any]:
+    """The attributes of a sweep known before it runs: the solver, its tolerance, the blocks, the base
+    scene and the axes."""
+    return {
+        "title": "impact sweep",
+        "solver": method,
+        "rtol": float(rtol),
+        "atol": "1e-3 * rtol * state scales (length, speed, energy) per impact",
+        "chunk": chunk,
+        "n_impacts": grid.size,
+        "scheduler": "serial" if scheduler is None else str(scheduler),
+        "base_scene": _scene_record(base),
+        "axes": list(grid.names),
+    }
 
 
 #: Staging folder -> its blocks, open until :func:`sweep_to_store` has written and closes them.
@@ -407,14 +411,15 @@ class _Staging:
 def _solve_grid(grid: _Grid, chunk: int, kw: Mapping[str, Any], scheduler, progress, sink=None,
                 ca_max: float = math.inf):  # fmt: skip
     """Every block of the grid, serially or on Dask, gathered in place into flat output arrays (or, with
-    ``sink``, written there block by block); the first :data:`MAX_REPORTED` impacts that are not physical,
-    ``(flat index, message)``; and the tally of the outcomes and of ``ca3 > ca_max``."""
+    ``sink``, written there block by block: ``sink.put(start, outputs)``); the first :data:`MAX_REPORTED`
+    impacts that are not physical, ``(flat index, message, outcome code)``; and the tally of the outcomes
+    and of ``ca3 > ca_max``."""
     bounds = [(i, min(i + chunk, grid.size)) for i in range(0, grid.size, chunk)]
     out = None
     if sink is None:
         out = {k: np.empty(grid.size, dtype=np.int8 if k == "outcome" else np.int64 if k == "nfev" else float)
                for k in OUTPUT_UNITS}  # fmt: skip
-    failures: list[tuple[int, str]] = []
+    failures: list[tuple[int, str, int]] = []
     tally = {"outcome": np.zeros(len(OUTCOMES), dtype=np.int64), "ca_beyond": 0}
     bar = progress_counter(progress, grid.size, unit="impact")
     if scheduler is None:
@@ -424,7 +429,7 @@ def _solve_grid(grid: _Grid, chunk: int, kw: Mapping[str, Any], scheduler, progr
     for (a, b), res in blocks:
         message = res.pop("message")
         for i in np.nonzero(message != "")[0][: max(MAX_REPORTED - len(failures), 0)]:
-            failures.append((a + int(i), str(message[i])))
+            failures.append((a + int(i), str(message[i]), int(res["outcome"][i])))
         tally["outcome"] += np.bincount(res["outcome"].astype(np.int64), minlength=len(OUTCOMES))
         tally["ca_beyond"] += int(np.sum(res["ca3"] > ca_max))
         if sink is None:
@@ -438,17 +443,16 @@ def _solve_grid(grid: _Grid, chunk: int, kw: Mapping[str, Any], scheduler, progr
     return out, failures[:MAX_REPORTED], tally
 
 
-def _report(grid: _Grid, ds: xr.Dataset, failures: list[tuple[int, str]], base: Scene,
+def _report(grid: _Grid, failures: list[tuple[int, str, int]], base: Scene,
             tally: Mapping[str, Any]) -> dict[str, Any]:  # fmt: skip
     """The sweep's account of its impacts: the count of each outcome, the first impacts that are not
     physical (coordinates, outcome, reason; a JSON list, which a netCDF attribute can hold), the count
     beyond the rupture correlation's range, and the base scene's model options."""
     listed = []
-    flat = ds["outcome"].data.reshape(-1)
-    for i, msg in failures:
+    for i, msg, code in failures:
         at = np.unravel_index(i, grid.shape)
         coords = {k: _py(grid.axes[k][j]) for k, j in zip(grid.names, at, strict=True)}
-        listed.append({"at": coords, "outcome": OUTCOMES[int(flat[i])], "message": msg})
+        listed.append({"at": coords, "outcome": OUTCOMES[code], "message": msg})
     counts = tally["outcome"]
     return {
         "outcome_counts": {OUTCOMES[c]: int(n) for c, n in enumerate(counts) if n},
@@ -502,24 +506,41 @@ def _dask_blocks(
                 pending.add(new)
 
 
-def _to_dataset(grid: _Grid, out: Mapping[str, np.ndarray], chunk: int | None = None) -> xr.Dataset:
+def _output_dtype(name: str) -> np.dtype:
+    """The dtype of an output variable: ``outcome`` int8, ``nfev`` int64, the others float64."""
+    return np.dtype(np.int8 if name == "outcome" else np.int64 if name == "nfev" else float)
+
+
+def _placeholders(grid: _Grid) -> dict[str, np.ndarray]:
+    """Read-only arrays of the outputs' full shapes and dtypes that take no memory (zero strides): the
+    variables of a streamed group before its blocks arrive."""
+    return {k: np.broadcast_to(np.zeros((), dtype=_output_dtype(k)), (grid.size,)) for k in OUTPUT_UNITS}
+
+
+def _slab_rows(grid: _Grid, chunk: int) -> int:
+    """Rows of the first axis in a slab of about ``chunk`` impacts (at least one): a streamed sweep's
+    netCDF chunks."""
+    return max(1, min(grid.shape[0], chunk // max(1, int(np.prod(grid.shape[1:])))))
+
+
+def _to_dataset(grid: _Grid, out: Mapping[str, Any], chunk: int | None = None) -> xr.Dataset:
     """The flat outputs on the grid's dimensions, with units, long names and the outcome flags.
 
-    With ``chunk`` (a streaming sweep's dask arrays), each variable is chunked in whole slabs of the
-    first axis of about ``chunk`` impacts, and its netCDF chunks are those slabs: each is written once,
-    whole (a netCDF chunk written in pieces is read, decompressed and rewritten for every piece)."""
+    With ``chunk`` (a streaming sweep's), the netCDF chunks of each variable are whole slabs of the first
+    axis of about ``chunk`` impacts (:func:`_slab_rows`), and dask arrays (a staging sweep's) are
+    chunked so: each chunk is written once, whole (a netCDF chunk written in pieces is read,
+    decompressed and rewritten for every piece)."""
     data = {}
-    rows = None
-    if chunk is not None:
-        rows = max(1, min(grid.shape[0], chunk // max(1, int(np.prod(grid.shape[1:])))))
+    rows = None if chunk is None else _slab_rows(grid, chunk)
     for k, arr in out.items():
-        if rows is not None:
-            arr = arr.reshape(grid.shape).rechunk((rows, *grid.shape[1:]))
+        arr = arr.reshape(grid.shape)
+        if rows is not None and hasattr(arr, "rechunk"):
+            arr = arr.rechunk((rows, *grid.shape[1:]))
         attrs = {"units": OUTPUT_UNITS[k], "long_name": _LONG_NAMES[k]}
         if k == "outcome":
             attrs = {"long_name": _LONG_NAMES[k], "flag_values": np.arange(len(OUTCOMES), dtype=np.int8),
                      "flag_meanings": " ".join(OUTCOMES)}  # fmt: skip
-        data[k] = xr.Variable(grid.names, arr.reshape(grid.shape), attrs)  # numpy, or dask (staging)
+        data[k] = xr.Variable(grid.names, arr, attrs)  # numpy, dask (staging) or placeholders (stream)
         if rows is not None:
             data[k].encoding["chunksizes"] = (rows, *grid.shape[1:])
     return xr.Dataset(data, coords=grid.coords())
@@ -552,6 +573,12 @@ def write_sweep(
     from afmpipe.core.store import impact_group, write_group
 
     group = impact_group(name)
+    write_group(path, group, ds, parameters=_store_parameters(ds, parameters), overwrite=overwrite)
+    return group
+
+
+def _store_parameters(ds: xr.Dataset, parameters: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The provenance parameters of a sweep's group: solver, tolerance, axes, base scene, options."""
     params = {
         "solver": ds.attrs.get("solver"),
         "rtol": ds.attrs.get("rtol"),
@@ -560,8 +587,7 @@ def write_sweep(
         "model_options": ds.attrs.get("model_options"),
     }
     params.update(parameters or {})
-    write_group(path, group, ds, parameters=params, overwrite=overwrite)
-    return group
+    return params
 
 
 def sweep_to_store(
@@ -571,18 +597,98 @@ def sweep_to_store(
     *,
     parameters: Mapping[str, Any] | None = None,
     overwrite: bool = False,
+    method: str = "batch",
+    rtol: float = 1e-8,
+    chunk: int = DEFAULT_CHUNK,
+    scheduler: str | Any | None = None,
+    progress: bool | None = None,
+    max_steps: int = MAX_STEPS,
+    terms: Iterable[str] | None = None,
+    **axes: Sequence[Any],
+) -> xr.Dataset:
+    """:func:`sweep` streamed into the store as ``/impact/<name>``: flat memory for any grid size.
+
+    On a netCDF store (:func:`afmpipe.core.store.stream_group`) the lock is taken and the store is
+    checked first (a file that is not an afmpipe store is refused before any work, unless
+    ``overwrite``); every block is written into the temporary copy of the store as it finishes (in
+    the calling process, the only writer, blocks from Dask included), and the copy is renamed over the
+    store once the last block is in. A sweep that fails or is killed leaves the previous store as it
+    was. No output array of the grid's size is ever held: memory is that of one block (and of the other
+    groups of the store, carried over). On a zarr store the blocks go to a staging file, then one
+    store write (:func:`write_sweep`).
+
+    Parameters
+    ----------
+    path, name
+        The store and the sweep's name.
+    base, method, rtol, chunk, scheduler, progress, max_steps, terms, axes
+        As :func:`sweep`.
+    parameters
+        More provenance parameters (the command line's, say).
+    overwrite
+        Replace a file that is not an afmpipe store (kept as a backup first).
+
+    Returns
+    -------
+    xr.Dataset
+        The sweep's coordinates and attributes (outcome counts, failures, seconds...); its values are
+        in the store only (:func:`afmpipe.core.store.read_group`).
+    """
+    from pathlib import Path
+
+    from afmpipe.core import store_zarr
+    from afmpipe.core.store import impact_group, stream_group
+
+    kw = {"method": method, "rtol": rtol, "chunk": chunk, "scheduler": scheduler, "progress": progress,
+          "max_steps": max_steps, "terms": terms}  # fmt: skip
+    if store_zarr.is_zarr_path(Path(path)):
+        return _staged_to_store(path, name, base, parameters=parameters, overwrite=overwrite, **kw, **axes)
+    base = _base_scene(base)
+    grid = _Grid(base, _check_axes(axes))
+    chunk = max(1, int(chunk))
+    solve_kw = {"method": method, "rtol": rtol, "max_steps": max_steps,
+                "terms": None if terms is None else tuple(terms)}  # fmt: skip
+    ds = _to_dataset(grid, _placeholders(grid), chunk)
+    ds.attrs.update(_sweep_attrs(grid, base, method, rtol, chunk, scheduler))
+    ds.attrs["model_options"] = base.options
+    with stream_group(path, impact_group(name), ds, streamed=list(OUTPUT_UNITS), overwrite=overwrite,
+                      parameters=_store_parameters(ds, parameters)) as stream:  # fmt: skip
+        t0 = time.perf_counter()
+        _, failures, tally = _solve_grid(grid, chunk, solve_kw, scheduler, progress, _StreamSink(stream),
+                                         base.ca_max)  # fmt: skip
+        late = _report(grid, failures, base, tally)
+        late["seconds"] = time.perf_counter() - t0
+        stream.attrs.update(late)
+    ds = ds.drop_vars(list(OUTPUT_UNITS))
+    ds.attrs.update(late)
+    return ds
+
+
+class _StreamSink:
+    """:func:`_solve_grid`'s sink into a store group being streamed: each block's outputs at its place."""
+
+    def __init__(self, stream: Any) -> None:
+        self.stream = stream
+
+    def put(self, a: int, res: Mapping[str, np.ndarray]) -> None:
+        for k, v in res.items():
+            self.stream.write(k, a, v)
+
+
+def _staged_to_store(
+    path: str | os.PathLike[str],
+    name: str,
+    base: Scene | Mapping[str, Any] | None = None,
+    *,
+    parameters: Mapping[str, Any] | None = None,
+    overwrite: bool = False,
     **kwargs: Any,
 ) -> xr.Dataset:
-    """:func:`sweep` streamed into the store: flat memory for any grid size.
-
-    The store is checked first (a file that is not an afmpipe store is refused before any work,
-    unless ``overwrite``). Each block is written to a staging folder beside the store as it finishes
-    (``.<store>.<name>.staging-<pid>``); then one atomic store write reads them lazily, chunk by chunk
-    (:func:`write_sweep`), and the staging folder is removed. A sweep killed before that write leaves
-    the previous store as it was (and its staging folder, which holds nothing the store needs).
-    ``kwargs`` are :func:`sweep`'s. Returns the sweep's Dataset as written (its arrays no longer
-    readable once the staging is gone: read the store).
-    """
+    """:func:`sweep_to_store` on a zarr store: each block is written to a staging folder beside the store
+    (``.<store>.<name>.staging-<pid>``) as it finishes; then one atomic store write reads them lazily,
+    chunk by chunk (:func:`write_sweep`), and the staging folder is removed. A sweep killed before that
+    write leaves the previous store as it was (and its staging folder, which holds nothing the store
+    needs). Returns the sweep's Dataset as written (its arrays no longer readable: read the store)."""
     import shutil
     from pathlib import Path
 
@@ -596,7 +702,7 @@ def sweep_to_store(
     staging = path.parent / f".{path.name}.{name}.staging-{os.getpid()}"
     cache = netCDF4.get_chunk_cache()
     # netCDF-C gives every variable of an open file a 64 MB chunk cache by default, which keeps what is
-    # written (10^6 impacts: +280 MB while the store was written); chunks here are written once
+    # written; chunks here are written once
     netCDF4.set_chunk_cache(size=STREAM_CHUNK_CACHE)
     try:
         ds = sweep(base, staging=staging, **kwargs)

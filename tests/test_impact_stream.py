@@ -70,10 +70,10 @@ def test_a_killed_sweep_leaves_the_previous_store_intact(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", code])
     try:
         deadline = time.monotonic() + 300
-        while time.monotonic() < deadline:  # kill it once it has streamed blocks to its staging file
-            staged = [f for d in tmp_path.glob(".s.nc.big.staging-*") for f in d.iterdir()]
+        while time.monotonic() < deadline:  # kill it once it streams blocks into the store's temporary copy
+            staged = list(tmp_path.glob(".s.nc.*.tmp"))
             if staged:
-                time.sleep(1.0)  # a few more blocks
+                time.sleep(1.5)  # some blocks
                 break
             assert proc.poll() is None, "the sweep ended before it could be killed"
             time.sleep(0.2)
@@ -85,6 +85,34 @@ def test_a_killed_sweep_leaves_the_previous_store_intact(tmp_path):
     assert _sha(store) == before
     groups = xr.open_datatree(store).groups
     assert "/impact/old" in groups and "/impact/big" not in groups
+    # the next write takes the dead writer's lock over and removes its temporary copy
+    sweep_to_store(store, "small", Scene(), rtol=1e-6, chunk=20, v0=[0.5, 1.0])
+    assert not list(tmp_path.glob(".s.nc.*.tmp"))
+    assert {"/impact/old", "/impact/small"} <= set(xr.open_datatree(store).groups)
+
+
+def test_the_store_is_locked_while_a_sweep_streams(tmp_path):
+    from afmpipe.core.errors import StoreLockedError
+    from afmpipe.core.store import write_group
+
+    store = tmp_path / "s.nc"
+    sweep_to_store(store, "old", Scene(), rtol=1e-6, chunk=20, **AXES)
+    before = _sha(store)
+    code = ("import numpy as np; from impact.sweep import sweep_to_store; from impact.scene import Scene; "
+            f"sweep_to_store({str(store)!r}, 'big', Scene(), rtol=1e-10, chunk=50, "
+            "v0=np.linspace(0.2, 3, 200), delta=np.geomspace(1e-5, 2e-3, 100), liquid=['M5', 'M50'])")
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    try:
+        deadline = time.monotonic() + 300
+        while not list(tmp_path.glob(".s.nc.*.tmp")) and time.monotonic() < deadline:
+            assert proc.poll() is None, "the sweep ended before the test could write"
+            time.sleep(0.2)
+        with pytest.raises(StoreLockedError, match=str(proc.pid)):
+            write_group(store, "/impact/other", xr.Dataset({"x": ("i", [1.0])}))
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert _sha(store) == before
 
 
 def test_sweep_refuses_a_file_that_is_not_a_store_unless_overwrite(tmp_path, capsys):

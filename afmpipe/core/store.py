@@ -53,7 +53,7 @@ import json
 import os
 import subprocess
 import tempfile
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import lru_cache
@@ -102,6 +102,10 @@ __all__ = [
     "read_groups",
     "write_group",
     "write_groups",
+    "stream_group",
+    "GroupStream",
+    "flat_regions",
+    "STREAM_CHUNK_CACHE",
     "list_groups",
     "store_lock",
     "provenance",
@@ -754,6 +758,80 @@ def _fsync_dir(directory: Path) -> None:
             os.close(fd)
 
 
+def _store_folder(path: str | os.PathLike[str]) -> Path:
+    """``path`` as a Path, its folder created (a StoreError when it cannot be)."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StoreError(f"cannot create the store's folder ({exc.strerror})", path=path,
+                         hint="choose a --store path in a folder you can write") from None
+    return path
+
+
+def _nodes_to_write(path: Path, new: Mapping[str, xr.Dataset], prov: Mapping[str, str],
+                    drop: tuple[str, ...], moved: Mapping[str, str], overwrite: bool
+                    ) -> tuple[xr.Dataset, dict[str, xr.Dataset], Path | None]:
+    """The root and every group of the netCDF store once ``new`` is written: the old groups carried over
+    undecoded (less ``drop``, ``moved`` renamed), the new ones prepared with provenance ``prov``, all
+    conformed (:func:`afmpipe.core.cf.conform_store`); and the backup kept (``overwrite``), if any.
+    Call with the lock held."""
+    old, backup, old_version = _open_existing(path, overwrite)
+    nodes: dict[str, xr.Dataset] = {}
+    if old is not None:
+        for node in old.subtree:
+            p = node.path
+            target = moved.get(p, p)
+            if p == "/" or any(q == d or q.startswith(d + "/") for d in drop for q in (p, target)):
+                continue
+            if target not in new:
+                nodes[target] = node.to_dataset(inherit=False)
+    for g, ds in new.items():
+        ds = _prepare(ds)
+        ds.attrs.update({k: v for k, v in prov.items() if k not in ds.attrs or k == "written_utc"})
+        nodes[g] = ds
+    root = _root_dataset(old, _schema_written(old_version, old, new))
+    root, nodes = conform_store(root, nodes, new)  # CF-1.10: attributes, curve labels, history
+    return root, nodes, backup
+
+
+def _tree_to_write(path: Path, new: Mapping[str, xr.Dataset], prov: Mapping[str, str],
+                   drop: tuple[str, ...], moved: Mapping[str, str], overwrite: bool
+                   ) -> tuple[xr.DataTree, Path | None]:
+    """:func:`_nodes_to_write` as one tree, and the backup kept."""
+    root, nodes, backup = _nodes_to_write(path, new, prov, drop, moved, overwrite)
+    return _tree(root, nodes), backup
+
+
+def _tree(root: xr.Dataset, nodes: Mapping[str, xr.Dataset]) -> xr.DataTree:
+    """The store's tree from its root and its groups (in path order)."""
+    import xarray as xr
+
+    return xr.DataTree.from_dict({"/": root, **dict(sorted(nodes.items()))})
+
+
+def _temporary_beside(path: Path) -> str:
+    """A new empty temporary file beside the store (``.<name>.XXXX.tmp``: a killed writer's is removed by
+    the next write, :func:`_remove_stale_temporaries`)."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise StoreError(f"cannot create a temporary file beside the store ({exc.strerror})", path=path,
+                         hint="choose a --store path in a folder you can write") from None
+    os.close(fd)
+    return tmp
+
+
+def _commit(tmp: str, path: Path) -> None:
+    """The written temporary file made durable and renamed over the store (the atomic step)."""
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    # mkstemp makes the file 0600; a store keeps the mode it had, or gets the umask's default
+    os.chmod(tmp, _store_mode(path))
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
 def write_groups(
     path: str | os.PathLike[str],
     groups: Mapping[str, xr.Dataset],
@@ -799,14 +877,7 @@ def write_groups(
         If the existing file is not an afmpipe store (without ``overwrite``: nothing is changed), or
         the write fails (the old file is then unchanged).
     """
-    import xarray as xr
-
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StoreError(f"cannot create the store's folder ({exc.strerror})", path=path,
-                         hint="choose a --store path in a folder you can write") from None
+    path = _store_folder(path)
     prov = provenance(parameters, inputs)
     new = {_normalize_group(g): ds for g, ds in groups.items()}
     drop = tuple(_normalize_group(g) for g in remove)
@@ -815,37 +886,11 @@ def write_groups(
         with store_lock(path):
             return _write_zarr(path, new, prov, drop, moved, overwrite, client)
     with store_lock(path):
-        old, backup, old_version = _open_existing(path, overwrite)
-        nodes: dict[str, xr.Dataset] = {}
-        if old is not None:
-            for node in old.subtree:
-                p = node.path
-                target = moved.get(p, p)
-                if p == "/" or any(q == d or q.startswith(d + "/") for d in drop for q in (p, target)):
-                    continue
-                if target not in new:
-                    nodes[target] = node.to_dataset(inherit=False)
-        for g, ds in new.items():
-            ds = _prepare(ds)
-            ds.attrs.update({k: v for k, v in prov.items() if k not in ds.attrs or k == "written_utc"})
-            nodes[g] = ds
-        root = _root_dataset(old, _schema_written(old_version, old, new))
-        root, nodes = conform_store(root, nodes, new)  # CF-1.10: attributes, curve labels, history
-        tree = xr.DataTree.from_dict({"/": root, **dict(sorted(nodes.items()))})
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        except OSError as exc:
-            raise StoreError(f"cannot create a temporary file beside the store ({exc.strerror})", path=path,
-                             hint="choose a --store path in a folder you can write") from None
-        os.close(fd)
+        tree, backup = _tree_to_write(path, new, prov, drop, moved, overwrite)
+        tmp = _temporary_beside(path)
         try:
             tree.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-            with open(tmp, "rb+") as fh:
-                os.fsync(fh.fileno())
-            # mkstemp makes the file 0600; a store keeps the mode it had, or gets the umask's default
-            os.chmod(tmp, _store_mode(path))
-            os.replace(tmp, path)
-            _fsync_dir(path.parent)
+            _commit(tmp, path)
         except Exception as exc:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
@@ -927,6 +972,265 @@ def write_group(path: str | os.PathLike[str], group: str, ds: xr.Dataset, **kwar
         The backup :func:`write_groups` kept, if any.
     """
     return write_groups(path, {group: ds}, **kwargs)
+
+
+#: The HDF5 chunk cache of each streamed variable [bytes]: enough for the chunks that blocks arriving out
+#: of order leave half written (netCDF-C's default is 64 MB a variable, which keeps what is written).
+STREAM_CHUNK_CACHE = 1 << 20
+
+
+_Regions = Iterator[tuple[tuple[slice, ...], int, int]]
+
+
+def flat_regions(shape: tuple[int, ...], start: int, stop: int) -> _Regions:
+    """The flat (C-order) index range ``[start, stop)`` of an array of ``shape`` as hyperslabs.
+
+    Yields ``(region, lo, hi)``: ``array[region]`` holds the flat elements ``start + lo`` to
+    ``start + hi`` (in C order); at most ``2 len(shape) - 1`` regions, in order.
+
+    >>> [(r, lo, hi) for r, lo, hi in flat_regions((3, 4), 2, 9)]  # doctest: +NORMALIZE_WHITESPACE
+    [((slice(0, 1, None), slice(2, 4, None)), 0, 2),
+     ((slice(1, 2, None), slice(0, 4, None)), 2, 6),
+     ((slice(2, 3, None), slice(0, 1, None)), 6, 7)]
+    """
+    if not 0 <= start <= stop <= _product(shape):
+        raise ValueError(f"flat range [{start}, {stop}) outside an array of shape {shape}")
+    yield from _regions(tuple(int(n) for n in shape), start, stop, 0)
+
+
+def _product(shape: Iterable[int]) -> int:
+    out = 1
+    for n in shape:
+        out *= int(n)
+    return out
+
+
+def _regions(shape: tuple[int, ...], a: int, b: int, offset: int) -> _Regions:
+    """:func:`flat_regions` of ``[a, b)``, the offsets counted from ``offset``."""
+    if a >= b:
+        return
+    if len(shape) == 1:
+        yield (slice(a, b),), offset, offset + b - a
+        return
+    inner = _product(shape[1:])
+    i0, r0 = divmod(a, inner)
+    i1, r1 = divmod(b, inner)
+    if i0 == i1:  # within one row of the first axis
+        for reg, lo, hi in _regions(shape[1:], r0, r1, offset):
+            yield (slice(i0, i0 + 1), *reg), lo, hi
+        return
+    pos = offset
+    if r0:  # the end of a row begun
+        for reg, lo, hi in _regions(shape[1:], r0, inner, pos):
+            yield (slice(i0, i0 + 1), *reg), lo, hi
+        pos += inner - r0
+        i0 += 1
+    if i1 > i0:  # whole rows
+        yield (slice(i0, i1), *(slice(0, n) for n in shape[1:])), pos, pos + (i1 - i0) * inner
+        pos += (i1 - i0) * inner
+    if r1:  # the start of the last row
+        for reg, lo, hi in _regions(shape[1:], 0, r1, pos):
+            yield (slice(i1, i1 + 1), *reg), lo, hi
+
+
+class GroupStream:
+    """The variables of a group being streamed into the store (:func:`stream_group`).
+
+    Attributes
+    ----------
+    attrs
+        Group attributes known only once the blocks are written (counts, timings...): set when the
+        stream closes, made storable as every group's are.
+    """
+
+    def __init__(self, variables: Mapping[str, Any], path: Path, backup: Path | None = None) -> None:
+        self._vars = dict(variables)
+        self._path = path
+        self.attrs: dict[str, Any] = {}
+        #: The backup of a file that was not a store, kept before it is replaced (``overwrite``).
+        self.backup = backup
+
+    @property
+    def names(self) -> list[str]:
+        """The streamed variables."""
+        return list(self._vars)
+
+    def write(self, name: str, start: int, values: Any) -> None:
+        """Write ``values`` (1-d) at the flat (C-order) positions ``start ...`` of variable ``name``.
+
+        Raises
+        ------
+        StoreError
+            For a variable that is not streamed, or a range outside it.
+        """
+        import numpy as np
+
+        var = self._vars.get(name)
+        if var is None:
+            raise StoreError(f"{name!r} is not a streamed variable of this group",
+                             hint=f"one of {', '.join(self._vars)}")
+        values = np.asarray(values).reshape(-1)
+        shape = tuple(var.shape)
+        try:
+            regions = list(flat_regions(shape, int(start), int(start) + values.size))
+        except ValueError as exc:
+            raise StoreError(f"cannot write {name!r}: {exc}") from None
+        with _writing(self._path):
+            for region, lo, hi in regions:
+                var[region] = values[lo:hi].reshape([s.stop - s.start for s in region])
+
+    def write_region(self, name: str, region: tuple[slice, ...], values: Any) -> None:
+        """Write ``values`` into ``variable[region]`` (a hyperslab)."""
+        if name not in self._vars:
+            raise StoreError(f"{name!r} is not a streamed variable of this group",
+                             hint=f"one of {', '.join(self._vars)}")
+        var = self._vars[name]
+        with _writing(self._path):
+            var[region] = values
+
+
+def _streamed_variable(nc_group: Any, name: str, var: Any, cache: int) -> Any:
+    """Create variable ``name`` of a prepared, conformed Dataset in an open netCDF4 group, with the
+    dtype, fill value, attributes, compression and chunks that xarray's writer gives it (its CF
+    encoding, :func:`xarray.conventions.encode_cf_variable`, on a one-element copy); no data is written."""
+    import numpy as np
+    import xarray as xr
+
+    if var.dtype.kind not in "fiub":
+        raise StoreError(f"a streamed variable must be numeric ({name!r} is {var.dtype})")
+    tiny = xr.Variable(var.dims, np.zeros((1,) * var.ndim, dtype=var.dtype), var.attrs, var.encoding)
+    encoded = xr.conventions.encode_cf_variable(tiny, name=name)
+    attrs = dict(encoded.attrs)
+    fill = attrs.pop("_FillValue", None)
+    enc = var.encoding
+    chunks = enc.get("chunksizes")
+    created = nc_group.createVariable(
+        name, encoded.dtype, var.dims, zlib=bool(enc.get("zlib", False)),
+        complevel=int(enc.get("complevel", 4)), shuffle=bool(enc.get("shuffle", True)),
+        chunksizes=None if chunks is None else tuple(chunks), fill_value=fill,
+    )  # fmt: skip
+    created.setncatts(attrs)
+    created.set_var_chunk_cache(size=cache)
+    created.set_auto_maskandscale(False)
+    return created
+
+
+@contextlib.contextmanager
+def stream_group(
+    path: str | os.PathLike[str],
+    group: str,
+    ds: xr.Dataset,
+    *,
+    streamed: Iterable[str] | None = None,
+    parameters: Mapping[str, Any] | None = None,
+    inputs: Mapping[str, str] | None = None,
+    overwrite: bool = False,
+    chunk_cache: int = STREAM_CHUNK_CACHE,
+) -> Iterator[GroupStream]:
+    """Write one group whose large variables arrive block by block, atomically: the append mode of the
+    store, for sweeps that do not fit in memory.
+
+    On entry the lock is taken and the store is checked (:func:`write_groups`'s rules: the mark, the
+    schema, ``overwrite``); a temporary file beside it receives every other group, carried over as it
+    was, and the group's coordinates, attributes and provenance, conformed as :func:`write_group`
+    conforms them; the ``streamed`` variables are created empty in it (the dtype, fill value,
+    attributes, compression and chunks xarray's writer gives them). The caller writes their values
+    through the :class:`GroupStream` yielded (netCDF4 directly; memory does not grow with the group).
+    On a normal exit the group's late attributes (:attr:`GroupStream.attrs`) are set and the file is
+    fsynced and renamed over the store: the group then reads (:func:`read_group`) exactly as if
+    :func:`write_group` had written it whole. On an exception the temporary file is removed and the
+    store is as it was; a killed process leaves it as it was too (its temporary file is removed by the
+    next write). The lock is held throughout: a second writer is refused while the group streams.
+
+    Parameters
+    ----------
+    path
+        The store file (netCDF4; created with its folder if absent).
+    group
+        The group's path, e.g. ``/impact/paper``.
+    ds
+        The group as a Dataset whose ``streamed`` variables hold placeholders of their full shape and
+        dtype (e.g. ``numpy.broadcast_to(numpy.float64(0), shape)``: no memory); their values are
+        not written.
+    streamed
+        The variables written block by block (default: every data variable of ``ds``); numeric.
+    parameters, inputs, overwrite
+        As :func:`write_groups`.
+    chunk_cache
+        The HDF5 chunk cache of each streamed variable [bytes] (:data:`STREAM_CHUNK_CACHE`).
+
+    Yields
+    ------
+    GroupStream
+
+    Raises
+    ------
+    StoreLockedError
+        If another writer holds the lock.
+    StoreError
+        As :func:`write_groups`; and for a zarr store (use :func:`write_group`).
+    """
+    import netCDF4
+
+    path = _store_folder(path)
+    if store_zarr.is_zarr_path(path):
+        raise StoreError("a streamed group is written to a netCDF store only", path=path,
+                         hint="write the group whole with write_group on a zarr store")
+    g = _normalize_group(group)
+    names = list(ds.data_vars) if streamed is None else list(streamed)
+    missing = [k for k in names if k not in ds.data_vars]
+    if missing:
+        raise StoreError(f"streamed variables not in the group's Dataset: {', '.join(missing)}")
+    prov = provenance(parameters, inputs)
+    with store_lock(path):
+        root, nodes, backup = _nodes_to_write(path, {g: ds}, prov, (), {}, overwrite)
+        conformed = nodes[g]
+        nodes[g] = conformed.drop_vars(names)
+        tree = _tree(root, nodes)
+        del root, nodes
+        tmp = _temporary_beside(path)
+        done = False
+        try:
+            with _writing(path):
+                tree.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+            del tree
+            with netCDF4.Dataset(tmp, "a") as nc:
+                with _writing(path):
+                    variables = {k: _streamed_variable(nc[g], k, conformed[k].variable, chunk_cache)
+                                 for k in names}  # fmt: skip
+                stream = GroupStream(variables, path, backup)
+                yield stream
+                with _writing(path):
+                    for k, v in _clean_attrs(stream.attrs).items():
+                        _set_attribute(nc[g], k, v)
+            with _writing(path):
+                _commit(tmp, path)
+            done = True
+        finally:
+            if not done:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+    _remove_stale_temporaries(path)
+
+
+@contextlib.contextmanager
+def _writing(path: Path) -> Iterator[None]:
+    """A failure of the store's own writing as a StoreError (the previous file is unchanged)."""
+    try:
+        yield
+    except StoreError:
+        raise
+    except Exception as exc:
+        raise StoreError(f"writing the store failed ({exc}); the previous file is unchanged",
+                         path=path) from exc
+
+
+def _set_attribute(node: Any, key: str, value: Any) -> None:
+    """One attribute on a netCDF4 group, as xarray's writer sets it (a list of strings as NC_STRING)."""
+    if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
+        node.setncattr_string(key, list(value))
+    else:
+        node.setncattr(key, value)
 
 
 def _existing(path: str | os.PathLike[str]) -> Path:
