@@ -569,3 +569,147 @@ def test_zarr_killed_writer_leaves_every_group_old_or_new(tmp_path, when):
     tree = open_store(p)
     assert ("c" in tree["impact"].children) == (when == "swapping")
     assert not (tmp_path / "s.zarr.staging").exists() and not (tmp_path / "s.zarr.journal.json").exists()
+
+
+# --- groups streamed block by block (stream_group: the append mode of sweeps) ----------------------
+
+
+def grid_ds(shape=(7, 5, 3), seed=2):
+    """A sweep-like group: numeric variables over three axes (one of names), flags, chunk encodings."""
+    rng = np.random.default_rng(seed)
+    dims = ("v0", "delta", "liquid")
+    ds = xr.Dataset(
+        {
+            "v3": (dims, rng.normal(size=shape), {"units": "m/s", "long_name": "velocity"}),
+            "e_wet": (dims, np.where(rng.random(shape) > 0.8, np.nan, rng.random(shape)), {"units": "1"}),
+            "outcome": (dims, rng.integers(0, 4, shape).astype(np.int8),
+                        {"flag_values": np.arange(4, dtype=np.int8), "flag_meanings": "a b c d"}),
+            "nfev": (dims, rng.integers(0, 10**9, shape), {"units": "1"}),
+        },
+        coords={"v0": ("v0", np.linspace(0.1, 3, shape[0]), {"units": "m/s"}),
+                "delta": ("delta", np.geomspace(1e-5, 1e-3, shape[1]), {"units": "m"}),
+                "liquid": ("liquid", np.array(["M5", "M50", "W"][: shape[2]]))},
+        attrs={"title": "sweep", "axes": ["v0", "delta", "liquid"], "n": int(np.prod(shape))},
+    )  # fmt: skip
+    for k in ("v3", "nfev"):
+        ds[k].encoding["chunksizes"] = (2, *shape[1:])
+    return ds
+
+
+def _placeholder(ds):
+    """``ds`` with its data variables replaced by zero-stride arrays (no values, no memory)."""
+    out = ds.copy()
+    for k, v in ds.data_vars.items():
+        out[k] = xr.Variable(v.dims, np.broadcast_to(np.zeros((), v.dtype), v.shape), v.attrs, v.encoding)
+    return out
+
+
+def _nc_layout(p, group):
+    """Each variable's netCDF definition: dtype, dims, chunking, filters, attributes."""
+    import netCDF4
+
+    with netCDF4.Dataset(p) as nc:
+        g = nc[group]
+        return {k: (v.dtype, v.dimensions, v.chunking(), v.filters(),
+                    {a: np.asarray(v.getncattr(a)).tolist() for a in sorted(v.ncattrs())})
+                for k, v in sorted(g.variables.items())}  # fmt: skip
+
+
+def test_flat_regions_cover_a_flat_range_exactly():
+    from afmpipe.core.store import flat_regions
+
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        shape = tuple(int(n) for n in rng.integers(1, 6, rng.integers(1, 5)))
+        size = int(np.prod(shape))
+        a = int(rng.integers(0, size + 1))
+        b = int(rng.integers(a, size + 1))
+        values = np.arange(a, b) + 1
+        got = np.zeros(shape, dtype=int)
+        regions = list(flat_regions(shape, a, b))
+        for region, lo, hi in regions:
+            got[region] = values[lo:hi].reshape([s.stop - s.start for s in region])
+        want = np.zeros(size, dtype=int)
+        want[a:b] = values
+        np.testing.assert_array_equal(got.reshape(-1), want)
+        assert len(regions) <= 2 * len(shape) - 1
+        ends = [hi for _, _, hi in regions]
+        assert [lo for _, lo, _ in regions] == [0, *ends][: len(regions)]  # in order, without a gap
+    with pytest.raises(ValueError):
+        list(flat_regions((2, 3), 4, 7))
+
+
+def test_a_streamed_group_reads_as_if_written_whole(tmp_path):
+    from afmpipe.core.store import stream_group
+
+    ds = grid_ds()
+    whole, streamed = tmp_path / "whole.nc", tmp_path / "streamed.nc"
+    for p in (whole, streamed):
+        write_group(p, "/quasi_static/demo/curves", curves_ds())
+    write_group(whole, "/impact/g", ds, parameters={"k": 1})
+    rng = np.random.default_rng(3)
+    cuts = np.unique(np.r_[0, rng.integers(1, ds["v3"].size, 8), ds["v3"].size])
+    blocks = list(zip(cuts[:-1], cuts[1:], strict=True))
+    rng.shuffle(blocks)  # blocks arrive out of order (as Dask's do)
+    with stream_group(streamed, "/impact/g", _placeholder(ds), parameters={"k": 1}) as stream:
+        assert sorted(stream.names) == sorted(ds.data_vars)
+        for a, b in blocks:
+            for k in ds.data_vars:
+                stream.write(k, int(a), ds[k].values.reshape(-1)[a:b])
+        stream.attrs["late"] = {"counted": 3}
+    a_, b_ = read_group(whole, "/impact/g"), read_group(streamed, "/impact/g")
+    assert json.loads(b_.attrs.pop("late")) == {"counted": 3}
+    for x in (a_, b_):
+        x.attrs.pop("written_utc")
+    xr.testing.assert_identical(a_, b_)
+    for k in ds.variables:
+        assert str(dict(a_[k].encoding, source="")) == str(dict(b_[k].encoding, source="")), k
+    assert repr(_nc_layout(whole, "/impact/g")) == repr(_nc_layout(streamed, "/impact/g"))  # NaN fills
+    curves = "/quasi_static/demo/curves"
+    xr.testing.assert_identical(read_group(whole, curves), read_group(streamed, curves))
+    assert not list(tmp_path.glob(".*.tmp")) and not list(tmp_path.glob("*.lock"))
+
+
+def test_a_failing_stream_leaves_the_store_as_it_was(tmp_path):
+    import hashlib
+
+    from afmpipe.core.store import stream_group
+
+    p = tmp_path / "s.nc"
+    write_group(p, "/impact/old", grid_ds())
+    before = hashlib.sha256(p.read_bytes()).hexdigest()
+    with pytest.raises(ZeroDivisionError):  # the caller's own error passes through as it is
+        with stream_group(p, "/impact/new", _placeholder(grid_ds())) as stream:
+            stream.write("v3", 0, np.ones(10))
+            assert list(tmp_path.glob(".s.nc.*.tmp"))  # the blocks go to the store's temporary copy
+            _ = 1 / 0
+    assert hashlib.sha256(p.read_bytes()).hexdigest() == before
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["s.nc"]  # no temporary, no lock left
+    with pytest.raises(StoreError, match="not a streamed variable"):
+        with stream_group(p, "/impact/new", _placeholder(grid_ds())) as stream:
+            stream.write("nope", 0, [1.0])
+    with pytest.raises(StoreError, match="outside"):
+        with stream_group(p, "/impact/new", _placeholder(grid_ds())) as stream:
+            stream.write("v3", 100, np.ones(10))  # 105 values
+    assert hashlib.sha256(p.read_bytes()).hexdigest() == before
+
+
+def test_a_stream_refuses_what_a_write_refuses_before_any_work(tmp_path):
+    from afmpipe.core.store import stream_group
+
+    other = tmp_path / "other.nc"
+    xr.Dataset({"x": ("i", [1.0, 2.0])}).to_netcdf(other)
+    before = other.read_bytes()
+    entered = []
+    with pytest.raises(StoreError, match="--overwrite"):
+        with stream_group(other, "/impact/g", _placeholder(grid_ds())):
+            entered.append(1)
+    assert not entered and other.read_bytes() == before
+    with pytest.raises(StoreError, match="netCDF store only"):
+        with stream_group(tmp_path / "s.zarr", "/impact/g", _placeholder(grid_ds())):
+            entered.append(1)
+    with pytest.raises(StoreError, match="must be numeric"):
+        with stream_group(tmp_path / "s.nc", "/impact/g", grid_ds().assign(s=("v0", np.array(list("abcdefg"),
+                                                                                             dtype=object)))):
+            entered.append(1)
+    assert not entered and not (tmp_path / "s.nc").exists()
