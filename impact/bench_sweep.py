@@ -9,7 +9,12 @@ of :data:`impact.sweep.DEFAULT_CHUNK`, into a new store. Two peaks are reported:
   :func:`resource.getrusage` (``RUSAGE_SELF``) read by that process once the sweep is written (the
   kernel's own high-water mark: no peak falls between samples);
 * **tree**: the peak of the summed RSS of that process and its children (a LocalCluster's workers),
-  sampled every :data:`SAMPLE_S` seconds with :mod:`psutil` from outside.
+  sampled every :data:`SAMPLE_S` seconds with :mod:`psutil` from outside;
+* **main anon**: the sampled peak of the main process's private memory (RSS less its file-backed
+  pages, psutil's ``rss - shared``). The file-backed part is mostly the shared libraries' pages
+  (``libllvmlite.so`` alone is 178 MB on disk), and how much of a library is resident depends on the
+  page cache's state, not on the program: the same file measured 36 MB resident in one virtual
+  environment and 85 MB in another on the same machine.
 
 ``wall`` is the child process's life (interpreter start, imports and the JIT cache load included);
 ``sweep`` is the sweep's own ``seconds`` (the solve, blocks streamed into the store as they finish);
@@ -50,56 +55,62 @@ def sweep_argv(n: int, store: str | os.PathLike[str], scheduler: str = "serial")
     return argv  # fmt: skip
 
 
-def _child(argv: Sequence[str]) -> int:
-    """Run ``impact`` with ``argv`` in this process, then print its summary and peak RSS as one JSON line."""
-    import contextlib
-    import io
-    import resource
-
-    from .cli import main as impact_main
-
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        code = impact_main(list(argv))
-    text = out.getvalue()
-    summary = json.loads(text[text.index("{"):]) if "{" in text else {}
-    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kilobytes on Linux
-    print(json.dumps({"code": code, "summary": summary, "main_peak_mb": peak_kb / 1024.0}))
-    return code
+#: What the child process runs (``python -c``, so that it can run another checkout's ``impact``, see
+#: ``code``): ``impact`` with the argv given, then one JSON line with its summary and its peak RSS.
+_CHILD = """
+import contextlib, io, json, resource, sys
+from impact.cli import main
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    code = main(json.loads(sys.argv[1]))
+text = out.getvalue()
+summary = json.loads(text[text.index("{"):]) if "{" in text else {}
+peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kilobytes on Linux
+print(json.dumps({"code": code, "summary": summary, "main_peak_mb": peak_kb / 1024.0}))
+"""
 
 
-def _tree_rss(proc: Any) -> int:
-    """The summed RSS of a psutil process and its children (0 for one that is gone)."""
+def _sample(proc: Any) -> tuple[int, int]:
+    """The summed RSS of a psutil process and its children, and the process's own RSS less its
+    file-backed pages [bytes] (zeros for one that is gone)."""
     import psutil
 
-    total = 0
     try:
         procs = [proc, *proc.children(recursive=True)]
+        mine = proc.memory_info()
     except psutil.Error:
-        return 0
+        return 0, 0
+    total = 0
     for p in procs:
         try:
             total += p.memory_info().rss
         except psutil.Error:
             pass
-    return total
+    return total, mine.rss - mine.shared
 
 
-def run_case(n: int, scheduler: str = "serial",
-             folder: str | os.PathLike[str] | None = None) -> dict[str, Any]:  # fmt: skip
-    """One case in a fresh process: its wall time, sweep time, main and tree peak RSS [MB], outcomes."""
+def run_case(n: int, scheduler: str = "serial", folder: str | os.PathLike[str] | None = None,
+             code: str | os.PathLike[str] | None = None) -> dict[str, Any]:  # fmt: skip
+    """One case in a fresh process: its wall time, sweep time, main and tree peak RSS [MB], outcomes.
+    ``code``: a checkout whose ``impact`` and ``afmpipe`` the child imports instead of the installed
+    ones (e.g. the main branch's, to compare both in one run with the same environment)."""
     import psutil
+
+    env = dict(os.environ)
+    if code is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(Path(code).resolve()), env.get("PYTHONPATH", "")]).rstrip(
+            os.pathsep)
 
     with tempfile.TemporaryDirectory(dir=folder, prefix="bench-sweep-") as tmp:
         store = Path(tmp) / "store.nc"
-        argv = json.dumps(sweep_argv(n, store, scheduler))
-        cmd = [sys.executable, "-m", "impact.bench_sweep", "--child", argv]
+        cmd = [sys.executable, "-c", _CHILD, json.dumps(sweep_argv(n, store, scheduler))]
         t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         ps = psutil.Process(proc.pid)
-        tree = 0
+        tree = anon = 0
         while proc.poll() is None:
-            tree = max(tree, _tree_rss(ps))
+            t, a = _sample(ps)
+            tree, anon = max(tree, t), max(anon, a)
             time.sleep(SAMPLE_S)
         out, err = proc.communicate()
         wall = time.perf_counter() - t0
@@ -112,19 +123,21 @@ def run_case(n: int, scheduler: str = "serial",
     return {
         "n": n, "scheduler": scheduler, "wall_s": wall, "sweep_s": float(summary.get("seconds", math.nan)),
         "main_peak_mb": rec["main_peak_mb"], "tree_peak_mb": max(tree / _MB, rec["main_peak_mb"]),
+        "main_anon_peak_mb": anon / _MB,
         "store_mb": size / _MB, "outcomes": summary.get("outcomes", {}),
     }  # fmt: skip
 
 
 def run_sweep_bench(sizes: Sequence[int] = tuple(GRIDS), schedulers: Sequence[str] = ("serial", "local:2"),
-                    folder: str | os.PathLike[str] | None = None) -> list[dict[str, Any]]:  # fmt: skip
+                    folder: str | os.PathLike[str] | None = None,
+                    code: str | os.PathLike[str] | None = None) -> list[dict[str, Any]]:  # fmt: skip
     """Every case (:func:`run_case`), schedulers outer, sizes inner; ``ratio`` on each row after the first
     of a scheduler: its main peak over the previous size's."""
     rows = []
     for sched in schedulers:
         prev = None
         for n in sizes:
-            row = run_case(int(n), sched, folder)
+            row = run_case(int(n), sched, folder, code)
             row["ratio"] = row["main_peak_mb"] / prev if prev else math.nan
             prev = row["main_peak_mb"]
             rows.append(row)
@@ -134,30 +147,33 @@ def run_sweep_bench(sizes: Sequence[int] = tuple(GRIDS), schedulers: Sequence[st
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
     """The rows as a Markdown table."""
     head = ("| impacts | scheduler | wall [s] | sweep [s] | main peak RSS [MB] | ratio to the size before "
-            "| tree peak RSS [MB] | store [MB] |\n|---|---|---|---|---|---|---|---|\n")  # fmt: skip
+            "| main anon peak [MB] | tree peak RSS [MB] | store [MB] |\n"
+            "|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
     body = ""
     for r in rows:
         ratio = "" if math.isnan(r["ratio"]) else f"{r['ratio']:.3f}"
         sched = "serial" if r["scheduler"] == "serial" else f"LocalCluster ({r['scheduler']})"
         body += (f"| {r['n']:.0e} | {sched} | {r['wall_s']:.1f} | {r['sweep_s']:.1f} "
-                 f"| {r['main_peak_mb']:.0f} | {ratio} | {r['tree_peak_mb']:.0f} | {r['store_mb']:.1f} |\n")
+                 f"| {r['main_peak_mb']:.0f} | {ratio} | {r['main_anon_peak_mb']:.0f} "
+                 f"| {r['tree_peak_mb']:.0f} | {r['store_mb']:.1f} |\n")
     return head + body
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m impact.bench_sweep [--sizes 10000,100000] [--schedulers serial,local:2] [--json]``."""
+    """``python -m impact.bench_sweep [--sizes 10000,100000] [--schedulers serial,local:2] [--code DIR]
+    [--json]``."""
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m impact.bench_sweep", description=__doc__.split("\n")[0])
-    p.add_argument("--child", help=argparse.SUPPRESS)
     p.add_argument("--sizes", default=",".join(map(str, GRIDS)), help="impacts per case (of %(default)s)")
     p.add_argument("--schedulers", default="serial,local:2",
                    help="serial and/or local:N (default %(default)s)")
+    p.add_argument("--code", metavar="CHECKOUT",
+                   help="measure the impact package of another checkout (e.g. the main branch's)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = p.parse_args(argv)
-    if args.child:
-        return _child(json.loads(args.child))
-    rows = run_sweep_bench([int(float(s)) for s in args.sizes.split(",")], args.schedulers.split(","))
+    rows = run_sweep_bench([int(float(s)) for s in args.sizes.split(",")], args.schedulers.split(","),
+                           code=args.code)
     print(json.dumps(rows, indent=2) if args.json else format_table(rows), end="" if not args.json else "\n")
     return 0
 

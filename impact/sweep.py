@@ -104,8 +104,11 @@ _LONG_NAMES = {
 AXIS_UNITS: dict[str, str] = dict(UNITS)
 _SCENE_FIELDS = {f.name for f in dataclasses.fields(Scene)}
 DEFAULT_CHUNK = 4096
-#: The netCDF chunk cache per variable [bytes] while a streaming sweep writes (netCDF-C's default: 64 MB).
+#: The netCDF chunk cache per variable [bytes] while a streaming sweep writes, at most (netCDF-C's
+#: default: 64 MB, which keeps what is written).
 STREAM_CHUNK_CACHE = 1 << 20
+#: Slabs of the store's chunks that the cache of a streamed variable holds (:func:`_chunk_cache`).
+CACHED_SLABS = 16
 #: How many impacts that are not physical (invalid, failed, at a bound) a sweep lists by name.
 MAX_REPORTED = 20
 
@@ -652,7 +655,8 @@ def sweep_to_store(
     ds.attrs.update(_sweep_attrs(grid, base, method, rtol, chunk, scheduler))
     ds.attrs["model_options"] = base.options
     with stream_group(path, impact_group(name), ds, streamed=list(OUTPUT_UNITS), overwrite=overwrite,
-                      parameters=_store_parameters(ds, parameters)) as stream:  # fmt: skip
+                      parameters=_store_parameters(ds, parameters),
+                      chunk_cache=_chunk_cache(grid, chunk)) as stream:  # fmt: skip
         t0 = time.perf_counter()
         _, failures, tally = _solve_grid(grid, chunk, solve_kw, scheduler, progress, _StreamSink(stream),
                                          base.ca_max)  # fmt: skip
@@ -662,6 +666,14 @@ def sweep_to_store(
     ds = ds.drop_vars(list(OUTPUT_UNITS))
     ds.attrs.update(late)
     return ds
+
+
+def _chunk_cache(grid: _Grid, chunk: int) -> int:
+    """The HDF5 chunk cache of each streamed variable [bytes]: :data:`CACHED_SLABS` slabs of 8-byte values
+    (at least 64 kB, at most :data:`STREAM_CHUNK_CACHE`). A slab is compressed and written once, when
+    it leaves the cache; blocks in flight on Dask leave a few slabs half written at a time."""
+    slab = 8 * _slab_rows(grid, chunk) * int(np.prod(grid.shape[1:]))
+    return int(min(max(CACHED_SLABS * slab, 1 << 16), STREAM_CHUNK_CACHE))
 
 
 class _StreamSink:
