@@ -373,13 +373,47 @@ def _add_bench_options(p: argparse.ArgumentParser) -> None:
                    help=f"comma list of rtol (default {','.join(f'{t:g}' for t in sig['tolerances'])})")
     p.add_argument("--baseline-sample", type=int, default=sig["baseline_sample"],
                    help="time the baseline loop on this many random impacts and EXTRAPOLATE (default: all)")
+    _add_sweep_memory_options(p)
     p.set_defaults(func=_cmd_bench)  # fmt: skip
+
+
+def _add_sweep_memory_options(p: argparse.ArgumentParser) -> None:
+    """``impact bench --sweep-memory``: the streamed sweeps' time and peak RSS (:mod:`impact.bench_sweep`)."""
+    from .bench_sweep import GRIDS
+
+    p.add_argument("--sweep-memory", action="store_true",
+                   help="instead: time and peak RSS of `impact sweep` streaming into a new store, each size "
+                        "in a fresh process (impact.bench_sweep); prints the table (--json: the rows)")
+    p.add_argument("--sweep-sizes", default=",".join(map(str, GRIDS)),
+                   help=f"with --sweep-memory: impacts per case, of {', '.join(map(str, GRIDS))} "
+                        "(default all)")
+    p.add_argument("--sweep-schedulers", default="serial,local:2",
+                   help="with --sweep-memory: serial and/or local:N (default serial,local:2)")  # fmt: skip
+
+
+def _cmd_bench_sweep(args: argparse.Namespace) -> int:
+    """``impact bench --sweep-memory``: the table of :func:`impact.bench_sweep.run_sweep_bench`."""
+    from .bench_sweep import GRIDS, format_table, run_sweep_bench
+
+    try:
+        sizes = [int(float(x)) for x in args.sweep_sizes.split(",")]
+    except ValueError:
+        sizes = []
+    if not sizes or any(n not in GRIDS for n in sizes):
+        raise AfmpipeError(f"cannot read --sweep-sizes {args.sweep_sizes!r}", key="--sweep-sizes",
+                           hint=f"a comma list of {', '.join(map(str, GRIDS))}")  # fmt: skip
+    rows = run_sweep_bench(sizes, [x.strip() for x in args.sweep_schedulers.split(",") if x.strip()])
+    print(json.dumps(rows, indent=2) if args.json else format_table(rows), end="\n" if args.json else "")
+    return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .bench import run_bench
+
+    if getattr(args, "sweep_memory", False):
+        return _cmd_bench_sweep(args)
 
     try:
         tolerances = [float(x) for x in args.tolerances.split(",")]

@@ -167,3 +167,43 @@ def test_dask_local_cluster_of_processes_by_name(small):
     assert ds.attrs["scheduler"] == "local:2"
     for name in VARS:
         np.testing.assert_array_equal(ds[name].values, small[name].values)
+
+
+def test_a_sweep_streamed_from_dask_blocks_equals_the_serial_one(tmp_path, small):
+    """Blocks that straddle the store's chunks and arrive out of order from Dask land at their place."""
+    from impact.sweep import sweep_to_store
+
+    distributed = pytest.importorskip("distributed")
+    path = tmp_path / "s.nc"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as c, distributed.Client(c) as client:  # fmt: skip
+        out = sweep_to_store(path, "dask", v0=V0, delta=DELTA, liquid=LIQ, rtol=1e-8, chunk=5,
+                             scheduler=client)
+    assert not out.data_vars and dict(out.sizes) == dict(small.sizes)  # values are in the store only
+    got = read_group(path, "/impact/dask")
+    for name in OUTPUT_UNITS:
+        np.testing.assert_array_equal(got[name].values, small[name].values)
+        assert got[name].encoding["chunksizes"] == (1, 2, 2)  # slabs of the first axis (~chunk impacts)
+    def parsed(value):  # the store holds a dict attribute as JSON
+        return json.loads(value) if isinstance(value, str) else value
+
+    for key in ("outcome_counts", "failures", "ca_beyond_range", "n_impacts"):
+        assert out.attrs[key] == small.attrs[key], key
+        assert parsed(got.attrs[key]) == parsed(small.attrs[key]), key
+
+
+def test_the_sweep_memory_bench_runs_impact_sweep_on_its_grids(tmp_path):
+    from impact.bench_sweep import GRIDS, format_table, sweep_argv
+    from impact.cli import build_parser
+
+    for n in GRIDS:
+        args = build_parser().parse_args(sweep_argv(n, tmp_path / "s.nc", "local:2"))
+        assert len(parse_values(args.v0)) * len(parse_values(args.delta)) * len(args.liquid.split(",")) == n
+        assert args.scheduler == "local:2" and args.rtol == 1e-6 and args.json
+    with pytest.raises(ValueError):
+        sweep_argv(12345, tmp_path / "s.nc")
+    row = {"n": 10**6, "scheduler": "local:2", "wall_s": 1.0, "sweep_s": 0.5, "main_peak_mb": 280.0,
+           "ratio": 1.01, "main_anon_peak_mb": 140.0, "tree_peak_mb": 900.0, "store_mb": 57.0}
+    line = "| 1e+06 | LocalCluster (local:2) | 1.0 | 0.5 | 280 | 1.010 | 140 | 900 | 57.0 |"
+    assert line in format_table([row])
+    assert impact_main(["bench", "--sweep-memory", "--sweep-sizes", "5"]) == 2
