@@ -130,22 +130,32 @@ def run_case(n: int, scheduler: str = "serial", folder: str | os.PathLike[str] |
 
 def run_sweep_bench(sizes: Sequence[int] = tuple(GRIDS), schedulers: Sequence[str] = ("serial", "local:2"),
                     folder: str | os.PathLike[str] | None = None,
-                    code: str | os.PathLike[str] | None = None) -> list[dict[str, Any]]:  # fmt: skip
+                    code: str | os.PathLike[str] | None = None,
+                    compare: str | os.PathLike[str] | None = None) -> list[dict[str, Any]]:  # fmt: skip
     """Every case (:func:`run_case`), schedulers outer, sizes inner; ``ratio`` on each row after the first
-    of a scheduler: its main peak over the previous size's."""
+    of a scheduler: its main peak over the previous size's. With ``compare`` (another checkout), each
+    case is run on it right after this one (interleaved, so that both see the same load); each row
+    names its ``code``."""
     rows = []
+    codes = [code] if compare is None else [code, compare]
     for sched in schedulers:
-        prev = None
+        prev: dict[Any, float] = {}
         for n in sizes:
-            row = run_case(int(n), sched, folder, code)
-            row["ratio"] = row["main_peak_mb"] / prev if prev else math.nan
-            prev = row["main_peak_mb"]
-            rows.append(row)
+            for c in codes:
+                row = run_case(int(n), sched, folder, c)
+                row["code"] = "this checkout" if c is None else str(c)
+                row["ratio"] = row["main_peak_mb"] / prev[c] if c in prev else math.nan
+                prev[c] = row["main_peak_mb"]
+                rows.append(row)
     return rows
 
 
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
     """The rows as a Markdown table."""
+    codes = sorted({r.get("code", "") for r in rows} - {""})
+    if len(codes) > 1:  # a comparison: one table per checkout
+        return "\n".join(f"{c}:\n\n" + format_table([dict(r, code="") for r in rows if r.get("code") == c])
+                         for c in dict.fromkeys(r["code"] for r in rows))  # fmt: skip
     head = ("| impacts | scheduler | wall [s] | sweep [s] | main peak RSS [MB] | ratio to the size before "
             "| main anon peak [MB] | tree peak RSS [MB] | store [MB] |\n"
             "|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
@@ -161,7 +171,7 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m impact.bench_sweep [--sizes 10000,100000] [--schedulers serial,local:2] [--code DIR]
-    [--json]``."""
+    [--compare DIR] [--json]``."""
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m impact.bench_sweep", description=__doc__.split("\n")[0])
@@ -170,10 +180,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="serial and/or local:N (default %(default)s)")
     p.add_argument("--code", metavar="CHECKOUT",
                    help="measure the impact package of another checkout (e.g. the main branch's)")
+    p.add_argument("--compare", metavar="CHECKOUT",
+                   help="run each case on another checkout too, right after this one (e.g. /work/main)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = p.parse_args(argv)
     rows = run_sweep_bench([int(float(s)) for s in args.sizes.split(",")], args.schedulers.split(","),
-                           code=args.code)
+                           code=args.code, compare=args.compare)
     print(json.dumps(rows, indent=2) if args.json else format_table(rows), end="" if not args.json else "\n")
     return 0
 

@@ -14,7 +14,10 @@ de_wet, de_wet_paper, de_dissipated, de_budget, e_wet, stokes, outcome`` (plus `
 ``nfev``, ``h3``, ``ca3``), units in ``attrs``, and ``solver``, ``rtol``, ``atol``, the base scene and its
 model options in the Dataset's attributes. ``outcome`` is an int8 code with CF
 ``flag_values``/``flag_meanings`` (:data:`impact.chain.OUTCOMES`). :func:`write_sweep` stores it as
-``/impact/<name>`` (:func:`afmpipe.core.store.write_group`, with provenance).
+``/impact/<name>`` (:func:`afmpipe.core.store.write_group`, with provenance). :func:`sweep_to_store`
+(what ``impact sweep`` runs) writes each block into the store as it finishes
+(:func:`afmpipe.core.store.stream_group`), atomically: the memory of a sweep is that of one block,
+whatever the grid's size.
 
 A grid point whose scene is invalid (a parameter out of its range, :mod:`impact.ranges`) or whose
 solve fails or hits a bound is reported, not raised: its outcome says which, and the attribute

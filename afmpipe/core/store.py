@@ -35,6 +35,9 @@ Guarantees
   encoding) exactly as it was: other groups are carried over undecoded.
 * Writes are atomic: the new file is written to a temporary file in the same folder, fsynced,
   then renamed over the old one; a killed writer leaves the previous store as it was.
+* A group too large for memory (a sweep of 10^6 impacts) is streamed: :func:`stream_group` writes its
+  variables block by block into the temporary file (netCDF4 directly, as xarray would define them),
+  then renames it the same way; the group then reads as if written whole.
 * One writer at a time: an exclusive lock on ``<store>.lock`` (:mod:`~afmpipe.core.lock`); a second
   writer gets :class:`~afmpipe.core.errors.StoreLockedError` naming the process that holds it.
 * Provenance: every written group carries the software version, the git commit when available,
@@ -1200,8 +1203,9 @@ def stream_group(
                                  for k in names}  # fmt: skip
                 stream = GroupStream(variables, path, backup)
                 yield stream
-                with _writing(path):
-                    for k, v in _clean_attrs(stream.attrs).items():
+                late = {"written_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"), **stream.attrs}
+                with _writing(path):  # the time of writing is that of the last block
+                    for k, v in _clean_attrs(late).items():
                         _set_attribute(nc[g], k, v)
             with _writing(path):
                 _commit(tmp, path)
