@@ -423,8 +423,7 @@ def _solve_grid(grid: _Grid, chunk: int, kw: Mapping[str, Any], scheduler, progr
     bounds = [(i, min(i + chunk, grid.size)) for i in range(0, grid.size, chunk)]
     out = None
     if sink is None:
-        out = {k: np.empty(grid.size, dtype=np.int8 if k == "outcome" else np.int64 if k == "nfev" else float)
-               for k in OUTPUT_UNITS}  # fmt: skip
+        out = {k: np.empty(grid.size, dtype=_output_dtype(k)) for k in OUTPUT_UNITS}
     failures: list[tuple[int, str, int]] = []
     tally = {"outcome": np.zeros(len(OUTCOMES), dtype=np.int64), "ca_beyond": 0}
     bar = progress_counter(progress, grid.size, unit="impact")
