@@ -665,8 +665,12 @@ def test_a_streamed_group_reads_as_if_written_whole(tmp_path):
     for k in ds.variables:
         assert str(dict(a_[k].encoding, source="")) == str(dict(b_[k].encoding, source="")), k
     assert repr(_nc_layout(whole, "/impact/g")) == repr(_nc_layout(streamed, "/impact/g"))  # NaN fills
-    curves = "/quasi_static/demo/curves"
+    curves = "/quasi_static/demo/curves"  # carried over from the open store, as stored
     xr.testing.assert_identical(read_group(whole, curves), read_group(streamed, curves))
+    raw_whole, raw_streamed = raw_groups(whole)[curves], raw_groups(streamed)[curves]
+    xr.testing.assert_identical(raw_whole, raw_streamed)
+    for k, var in raw_whole.variables.items():
+        assert str(dict(var.encoding, source="")) == str(dict(raw_streamed[k].encoding, source="")), k
     assert not list(tmp_path.glob(".*.tmp")) and not list(tmp_path.glob("*.lock"))
 
 

@@ -691,16 +691,17 @@ def _keep_backup(path: Path) -> Path:
     return target
 
 
-def _open_existing(path: Path, overwrite: bool) -> tuple[xr.DataTree | None, Path | None, int]:
+def _open_existing(path: Path, overwrite: bool,
+                   lazy: bool = False) -> tuple[xr.DataTree | None, Path | None, int]:  # fmt: skip
     """The existing store's tree (undecoded), after the mark is checked; with ``overwrite`` a file that
     is not a store is backed up and not carried over. Returns (tree or None, the backup or None, the
-    store's schema version: 0 for none)."""
+    store's schema version: 0 for none). ``lazy``: see :func:`_open_raw`."""
     status = check_writable(path, overwrite=overwrite)
     if status.kind == "absent":
         return None, None, 0
     if not status.writable:
         return None, _keep_backup(path), 0
-    return _open_raw(path), None, status.version
+    return _open_raw(path, lazy), None, status.version
 
 
 def _schema_written(old_version: int, old: xr.DataTree | None, new: Mapping[str, Any]) -> int:
@@ -728,21 +729,26 @@ def _root_dataset(old: xr.DataTree | None, version: int) -> xr.Dataset:
     return root
 
 
-def _open_raw(path: Path) -> xr.DataTree | None:
-    """The stored tree with nothing decoded (values exactly as on disk), in memory."""
+def _open_raw(path: Path, lazy: bool = False) -> xr.DataTree | None:
+    """The stored tree with nothing decoded (values exactly as on disk), in memory; ``lazy``: left open
+    and read when used (a variable at a time when written elsewhere), the caller closes it."""
     import xarray as xr
 
     if not path.exists():
         return None
     try:
-        with xr.open_datatree(
+        tree = xr.open_datatree(
             path,
             engine="netcdf4",
             decode_cf=False,
             mask_and_scale=False,
             decode_times=False,
             decode_timedelta=False,
-        ) as tree:
+            cache=not lazy,  # lazily: what is read for a write is not kept
+        )
+        if lazy:
+            return tree
+        with tree:
             return tree.load()
     except (OSError, ValueError, KeyError) as exc:
         raise StoreError(
@@ -773,13 +779,14 @@ def _store_folder(path: str | os.PathLike[str]) -> Path:
 
 
 def _nodes_to_write(path: Path, new: Mapping[str, xr.Dataset], prov: Mapping[str, str],
-                    drop: tuple[str, ...], moved: Mapping[str, str], overwrite: bool
-                    ) -> tuple[xr.Dataset, dict[str, xr.Dataset], Path | None]:
+                    drop: tuple[str, ...], moved: Mapping[str, str], overwrite: bool, lazy: bool = False
+                    ) -> tuple[xr.Dataset, dict[str, xr.Dataset], Path | None, xr.DataTree | None]:
     """The root and every group of the netCDF store once ``new`` is written: the old groups carried over
     undecoded (less ``drop``, ``moved`` renamed), the new ones prepared with provenance ``prov``, all
-    conformed (:func:`afmpipe.core.cf.conform_store`); and the backup kept (``overwrite``), if any.
-    Call with the lock held."""
-    old, backup, old_version = _open_existing(path, overwrite)
+    conformed (:func:`afmpipe.core.cf.conform_store`); the backup kept (``overwrite``), if any; and the
+    old tree (``lazy``: still open, read when the groups are written; the caller closes it). Call with
+    the lock held."""
+    old, backup, old_version = _open_existing(path, overwrite, lazy)
     nodes: dict[str, xr.Dataset] = {}
     if old is not None:
         for node in old.subtree:
@@ -795,14 +802,14 @@ def _nodes_to_write(path: Path, new: Mapping[str, xr.Dataset], prov: Mapping[str
         nodes[g] = ds
     root = _root_dataset(old, _schema_written(old_version, old, new))
     root, nodes = conform_store(root, nodes, new)  # CF-1.10: attributes, curve labels, history
-    return root, nodes, backup
+    return root, nodes, backup, old
 
 
 def _tree_to_write(path: Path, new: Mapping[str, xr.Dataset], prov: Mapping[str, str],
                    drop: tuple[str, ...], moved: Mapping[str, str], overwrite: bool
                    ) -> tuple[xr.DataTree, Path | None]:
     """:func:`_nodes_to_write` as one tree, and the backup kept."""
-    root, nodes, backup = _nodes_to_write(path, new, prov, drop, moved, overwrite)
+    root, nodes, backup, _ = _nodes_to_write(path, new, prov, drop, moved, overwrite)
     return _tree(root, nodes), backup
 
 
@@ -1185,8 +1192,9 @@ def stream_group(
     if missing:
         raise StoreError(f"streamed variables not in the group's Dataset: {', '.join(missing)}")
     prov = provenance(parameters, inputs)
-    with store_lock(path):
-        root, nodes, backup = _nodes_to_write(path, {g: ds}, prov, (), {}, overwrite)
+    with store_lock(path), _small_chunk_cache(chunk_cache):
+        # the other groups are copied from the open store a variable at a time, not loaded together
+        root, nodes, backup, old = _nodes_to_write(path, {g: ds}, prov, (), {}, overwrite, lazy=True)
         conformed = nodes[g]
         nodes[g] = conformed.drop_vars(names)
         tree = _tree(root, nodes)
@@ -1194,9 +1202,13 @@ def stream_group(
         tmp = _temporary_beside(path)
         done = False
         try:
-            with _writing(path):
-                tree.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-            del tree
+            try:
+                with _writing(path):
+                    tree.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+            finally:
+                del tree
+                if old is not None:
+                    old.close()
             with netCDF4.Dataset(tmp, "a") as nc:
                 with _writing(path):
                     variables = {k: _streamed_variable(nc[g], k, conformed[k].variable, chunk_cache)
@@ -1215,6 +1227,20 @@ def stream_group(
                 with contextlib.suppress(OSError):
                     os.unlink(tmp)
     _remove_stale_temporaries(path)
+
+
+@contextlib.contextmanager
+def _small_chunk_cache(size: int) -> Iterator[None]:
+    """netCDF-C's chunk cache for the files opened meanwhile set to ``size`` bytes a variable (its default,
+    64 MB a variable, keeps every chunk a copy reads or writes until the file is closed), then restored."""
+    import netCDF4
+
+    before = netCDF4.get_chunk_cache()
+    netCDF4.set_chunk_cache(size=size)
+    try:
+        yield
+    finally:
+        netCDF4.set_chunk_cache(*before)
 
 
 @contextlib.contextmanager
