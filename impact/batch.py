@@ -106,17 +106,23 @@ def _turning(d0, d1, d):
 
 
 @numba.njit(cache=True)
+def _dense1(x, y_old, h, Q, i):
+    """scipy's RK45 interpolant of component ``i`` at fraction ``x`` of the step (Horner)."""
+    return y_old[i] + h * (x * (Q[i, 0] + x * (Q[i, 1] + x * (Q[i, 2] + x * Q[i, 3]))))
+
+
+@numba.njit(cache=True)
 def _dense(x, y_old, h, Q, out):
-    """scipy's RK45 interpolant at fraction ``x`` of the step (Horner)."""
+    """scipy's RK45 interpolant at fraction ``x`` of the step, every component."""
     for i in range(y_old.shape[0]):
-        out[i] = y_old[i] + h * (x * (Q[i, 0] + x * (Q[i, 1] + x * (Q[i, 2] + x * Q[i, 3]))))
+        out[i] = _dense1(x, y_old, h, Q, i)
 
 
 @numba.njit(cache=True)
 def _value(x, k, y_old, h, Q, P, C, regime, ytmp, g):
-    """Event ``k`` at fraction ``x`` of the step (``k = -1``: all of them into ``g``)."""
-    _dense(x, y_old, h, Q, ytmp)
-    kn.events_point(ytmp[0], ytmp[1], P, C, regime, g)
+    """Event ``k`` at fraction ``x`` of the step (``k = -1``: all of them into ``g``). The events see
+    ``(h, v)`` only: the work integrals are not interpolated (``ytmp`` is unused)."""
+    kn.events_point(_dense1(x, y_old, h, Q, 0), _dense1(x, y_old, h, Q, 1), P, C, regime, g)
     return g[k] if k >= 0 else 0.0
 
 
@@ -254,6 +260,15 @@ def _rms_scaled(x, scale):
 
 
 @numba.njit(cache=True)
+def _stage_sum(K, s, i):
+    """``sum_q A[s, q] K[q, i]`` over the stages before ``s`` (in order)."""
+    acc_ = 0.0
+    for q in range(s):
+        acc_ += _A[s, q] * K[q, i]
+    return acc_
+
+
+@numba.njit(cache=True)
 def _finite(x):
     for i in range(x.shape[0]):
         if not np.isfinite(x[i]):
@@ -289,9 +304,7 @@ def _initial_step(t0, y0, f0, P, C, regime, t_bound, rtol, atol, tmp, f1):
 def _ev_slopes(y_end, back, f_end, P, C, regime, g_end, tmp, g_back, d):
     """The events' slopes at a point, per unit fraction of the step (:func:`impact.events.slopes`):
     ``(g(y_end) - g(y_end - back f_end)) / SLOPE_STEP`` (``back < 0``: ahead of the point)."""
-    for i in range(y_end.shape[0]):
-        tmp[i] = y_end[i] - back * f_end[i]
-    kn.events_point(tmp[0], tmp[1], P, C, regime, g_back)
+    kn.events_point(y_end[0] - back * f_end[0], y_end[1] - back * f_end[1], P, C, regime, g_back)
     for k in range(_N_EV):
         d[k] = (g_end[k] - g_back[k]) / SLOPE_STEP
 
@@ -302,17 +315,14 @@ def _trial_step(t, y, h, P, C, regime, rtol, atol, K, tmp, y_new, err, scale, in
     into ``K[1:]``, the new state into ``y_new``; returns scipy's scaled error norm, or -1.0 where a
     stage's right-hand side is not finite (``info`` then gets its ``(t, h, v)``)."""
     n = y.shape[0]
-    for s in range(1, _NS):
-        for i in range(n):
-            acc_ = 0.0
-            for q in range(s):
-                acc_ += _A[s, q] * K[q, i]
-            tmp[i] = y[i] + h * acc_
-        kn.rhs_point(tmp[0], tmp[1], P, C, regime, K[s])
+    for s in range(1, _NS):  # the stages need (h, v) only: the works' stage values are never used
+        h_s = y[0] + h * _stage_sum(K, s, 0)
+        v_s = y[1] + h * _stage_sum(K, s, 1)
+        kn.rhs_point(h_s, v_s, P, C, regime, K[s])
         if not _finite(K[s]):
-            info[0], info[1], info[2] = t + _C[s] * h, tmp[0], tmp[1]
+            info[0], info[1], info[2] = t + _C[s] * h, h_s, v_s
             return -1.0
-    for i in range(n):
+    for i in range(n):  # every component: the works are the b-weighted quadrature of F_k v
         acc_ = 0.0
         for q in range(_NS):
             acc_ += _B[q] * K[q, i]
@@ -321,13 +331,13 @@ def _trial_step(t, y, h, P, C, regime, rtol, atol, K, tmp, y_new, err, scale, in
     if not _finite(K[_NS]):
         info[0], info[1], info[2] = t + h, y_new[0], y_new[1]
         return -1.0
+    acc_ = 0.0  # scipy's norm: rms over every component of err / (atol + max(|y|, |y_new|) rtol)
     for i in range(n):
         e = 0.0
         for q in range(_NS + 1):
             e += _E[q] * K[q, i]
-        err[i] = h * e
-        scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
-    return _rms_scaled(err, scale)
+        acc_ += (h * e / (atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol)) ** 2
+    return np.sqrt(acc_ / n)
 
 
 @numba.njit(cache=True)
@@ -343,9 +353,10 @@ def _next_step(h, en, rejected):
 
 
 @numba.njit(cache=True)
-def _dense_coefficients(K, Q):
-    """The quartic dense output's coefficients of the step (``Q = K^T P``, scipy's RK45)."""
-    for i in range(Q.shape[0]):
+def _dense_coefficients(K, Q, lo, hi):
+    """The quartic dense output's coefficients of the step (``Q = K^T P``, scipy's RK45), components
+    ``lo`` to ``hi - 1``."""
+    for i in range(lo, hi):
         for c in range(4):
             s_ = 0.0
             for q in range(_NS + 1):
@@ -433,11 +444,12 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
         _ev_slopes(y_new, SLOPE_STEP * h, K[_NS], P, C, regime, g_new, tmp, g_tmp, d_new)
         steps += 1
         if _may_fire(g_old, g_new, d_old, d_new, dirs, armed, on):
-            _dense_coefficients(K, Q)
+            _dense_coefficients(K, Q, 0, 2)  # the event search interpolates (h, v) only
             x_min = 4.0 * _EPS * (abs(t) + abs(h)) / abs(h) + 4.0 * _EPS
             x, k_ev = _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y, h, Q, P, C, regime, tmp,
                                    g_tmp, on)  # fmt: skip
             if k_ev >= 0:
+                _dense_coefficients(K, Q, 2, n)  # the works at the event
                 _dense(x, y, h, Q, y_out)
                 _record(hist, hist_n, t + x * h, y_out)
                 return t + x * h, k_ev, nfev, steps, _KIND_NONE
