@@ -119,9 +119,9 @@ def _dense(x, y_old, h, Q, out):
 
 
 @numba.njit(cache=True)
-def _value(x, k, y_old, h, Q, P, C, regime, ytmp, g):
+def _value(x, k, y_old, h, Q, P, C, regime, g):
     """Event ``k`` at fraction ``x`` of the step (``k = -1``: all of them into ``g``). The events see
-    ``(h, v)`` only: the work integrals are not interpolated (``ytmp`` is unused)."""
+    ``(h, v)`` only: the work integrals are not interpolated."""
     kn.events_point(_dense1(x, y_old, h, Q, 0), _dense1(x, y_old, h, Q, 1), P, C, regime, g)
     return g[k] if k >= 0 else 0.0
 
@@ -132,7 +132,7 @@ def _sgn(x):
 
 
 @numba.njit(cache=True)
-def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, C, regime, ytmp, g):
+def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, C, regime, g):
     x = a if fa == 0.0 else b
     if not (fa * fb < 0.0 and np.isfinite(fa) and np.isfinite(fb)):
         return x
@@ -142,7 +142,7 @@ def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, C, regime, ytmp, g):
         xr = (a * fb - b * fa) / (den if den != 0.0 else 1.0)
         if not (xr > a and xr < b) or den == 0.0:
             xr = 0.5 * (a + b)
-        fx = _value(xr, k, y_old, h, Q, P, C, regime, ytmp, g)
+        fx = _value(xr, k, y_old, h, Q, P, C, regime, g)
         x = xr
         left = _sgn(fx) == _sgn(fa)
         if left and side == 1:
@@ -160,11 +160,11 @@ def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, C, regime, ytmp, g):
 
 
 @numba.njit(cache=True)
-def _extremum(k, d, y_old, h, Q, P, C, regime, ytmp, g):
+def _extremum(k, d, y_old, h, Q, P, C, regime, g):
     a, b = 0.0, 1.0
     c, e = b - _INV_PHI * (b - a), a + _INV_PHI * (b - a)
-    fc = d * _value(c, k, y_old, h, Q, P, C, regime, ytmp, g)
-    fe = d * _value(e, k, y_old, h, Q, P, C, regime, ytmp, g)
+    fc = d * _value(c, k, y_old, h, Q, P, C, regime, g)
+    fe = d * _value(e, k, y_old, h, Q, P, C, regime, g)
     x_hit = c if fc >= fe else e
     top = fc if fc >= fe else fe
     hit = (top >= 0.0) and np.isfinite(fc) and np.isfinite(fe)
@@ -179,7 +179,7 @@ def _extremum(k, d, y_old, h, Q, P, C, regime, ytmp, g):
                 a, c, fc = c, e, fe
                 e = a + _INV_PHI * (b - a)
                 new_x = e
-            f_new = d * _value(new_x, k, y_old, h, Q, P, C, regime, ytmp, g)
+            f_new = d * _value(new_x, k, y_old, h, Q, P, C, regime, g)
             if left:
                 fc = f_new
             else:
@@ -187,11 +187,11 @@ def _extremum(k, d, y_old, h, Q, P, C, regime, ytmp, g):
             if f_new >= 0.0:
                 x_hit, hit = new_x, True
                 break
-    return x_hit, _value(x_hit, k, y_old, h, Q, P, C, regime, ytmp, g), hit
+    return x_hit, _value(x_hit, k, y_old, h, Q, P, C, regime, g), hit
 
 
 @numba.njit(cache=True)
-def _locate(k, top, g_start, g_top, d, armed, x_min, y_old, h, Q, P, C, regime, ytmp, g):
+def _locate(k, top, g_start, g_top, d, armed, x_min, y_old, h, Q, P, C, regime, g):
     lo, hi, g_lo, g_hi = 0.0, top, g_start, g_top
     bracket = armed
     if not armed:  # the arming scan: x = top 2^-i until the value is on the arming side
@@ -202,20 +202,21 @@ def _locate(k, top, g_start, g_top, d, armed, x_min, y_old, h, Q, P, C, regime, 
             x = 0.5 * x
             if not (x >= x_min):
                 break
-            gx = _value(x, k, y_old, h, Q, P, C, regime, ytmp, g)
+            gx = _value(x, k, y_old, h, Q, P, C, regime, g)
             if _armed_side(gx, d):
                 lo, g_lo, found = x, gx, True
                 break
             hi, g_hi = x, gx
         bracket = found  # not found: the event holds at the step's start
     if bracket:
-        return _illinois(k, lo, hi, g_lo, g_hi, x_min, y_old, h, Q, P, C, regime, ytmp, g)
+        return _illinois(k, lo, hi, g_lo, g_hi, x_min, y_old, h, Q, P, C, regime, g)
     return 0.0
 
 
 @numba.njit(cache=True)
-def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P, C, regime, ytmp, g, on):
-    """:func:`impact.events.first_event` for one impact (the events ``on``): ``(x, k)`` or ``(inf, -1)``."""
+def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P, C, regime, g_at, g, on):
+    """:func:`impact.events.first_event` for one impact (the events ``on``): ``(x, k)`` or ``(inf, -1)``
+    (``g_at``, ``g``: scratch for the event values)."""
     best_x, best_k = np.inf, -1
     for k in range(_N_EV):
         if not on[k]:
@@ -224,23 +225,22 @@ def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P,
         turn = _turning(d_old[k], d_new[k], dirs[k]) and armed[k] and not cand
         top, g_top, go = 1.0, g_new[k], cand
         if turn:  # a pair of roots around an extremum inside the step: bracket up to the extremum
-            x_ext, g_ext, hit = _extremum(k, dirs[k], y_old, h, Q, P, C, regime, ytmp, g)
+            x_ext, g_ext, hit = _extremum(k, dirs[k], y_old, h, Q, P, C, regime, g)
             if hit:
                 go, top, g_top = True, x_ext, g_ext
         if go:
-            xk = _locate(k, top, g_old[k], g_top, dirs[k], armed[k], x_min, y_old, h, Q, P, C, regime, ytmp,
+            xk = _locate(k, top, g_old[k], g_top, dirs[k], armed[k], x_min, y_old, h, Q, P, C, regime,
                          g)
             if xk < best_x:
                 best_x, best_k = xk, k
     if best_k >= 0 and best_x > 0.0:  # re-check every event at the earliest one
-        g_at = np.empty(_N_EV)
         for _ in range(_N_EV):
-            _value(best_x, -1, y_old, h, Q, P, C, regime, ytmp, g_at)
+            _value(best_x, -1, y_old, h, Q, P, C, regime, g_at)
             changed = False
             for k in range(_N_EV):
                 if on[k] and k != best_k and _candidate(g_old[k], g_at[k], dirs[k], armed[k]):
                     xk = _locate(k, best_x, g_old[k], g_at[k], dirs[k], armed[k], x_min, y_old, h, Q, P,
-                                 C, regime, ytmp, g)  # fmt: skip
+                                 C, regime, g)  # fmt: skip
                     if xk < best_x:
                         best_x, best_k, changed = xk, k, True
             if not changed or not best_x > 0.0:
@@ -277,11 +277,10 @@ def _finite(x):
 
 
 @numba.njit(cache=True)
-def _initial_step(t0, y0, f0, P, C, regime, t_bound, rtol, atol, tmp, f1):
-    """scipy's ``select_initial_step`` (Hairer, Norsett & Wanner II.4)."""
+def _initial_step(t0, y0, f0, P, C, regime, t_bound, rtol, atol, tmp, f1, scale):
+    """scipy's ``select_initial_step`` (Hairer, Norsett & Wanner II.4); ``tmp``, ``scale``: scratch."""
     n = y0.shape[0]
     interval = max(t_bound - t0, 0.0)
-    scale = np.empty(n)
     for i in range(n):
         scale[i] = atol[i] + abs(y0[i]) * rtol
     d0, d1 = _rms_scaled(y0, scale), _rms_scaled(f0, scale)
@@ -301,7 +300,7 @@ def _initial_step(t0, y0, f0, P, C, regime, t_bound, rtol, atol, tmp, f1):
 
 
 @numba.njit(cache=True)
-def _ev_slopes(y_end, back, f_end, P, C, regime, g_end, tmp, g_back, d):
+def _ev_slopes(y_end, back, f_end, P, C, regime, g_end, g_back, d):
     """The events' slopes at a point, per unit fraction of the step (:func:`impact.events.slopes`):
     ``(g(y_end) - g(y_end - back f_end)) / SLOPE_STEP`` (``back < 0``: ahead of the point)."""
     kn.events_point(y_end[0] - back * f_end[0], y_end[1] - back * f_end[1], P, C, regime, g_back)
@@ -310,7 +309,7 @@ def _ev_slopes(y_end, back, f_end, P, C, regime, g_end, tmp, g_back, d):
 
 
 @numba.njit(cache=True)
-def _trial_step(t, y, h, P, C, regime, rtol, atol, K, tmp, y_new, err, scale, info):
+def _trial_step(t, y, h, P, C, regime, rtol, atol, K, y_new, info):
     """One Dormand-Prince 5(4) trial step of size ``h`` from ``(t, y)`` (``K[0]`` = f(y)): the stages
     into ``K[1:]``, the new state into ``y_new``; returns scipy's scaled error norm, or -1.0 where a
     stage's right-hand side is not finite (``info`` then gets its ``(t, h, v)``)."""
@@ -385,23 +384,29 @@ def _record(hist, hist_n, t, y):
 
 
 @numba.njit(cache=True)
-def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_out, info, hist, hist_n, on):
+def _workspace(n):
+    """The scratch arrays of :func:`_solve_one` for a state of ``n`` components, allocated once per
+    strand: the stage constants, the stages ``K``, the state and the trial state, a point, the event
+    values and slopes at both ends of a step (and two more), the events' arming, the dense output."""
+    g = np.empty((6, _N_EV))
+    return (np.empty(kn.N_C), np.empty((_NS + 1, n)), np.empty(n), np.empty(n), np.empty(n), g[0], g[1], g[2],
+            g[3], g[4], g[5], np.empty(_N_EV, dtype=np.bool_), np.empty((n, 4)))  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_out, info, hist, hist_n, on,
+               ws):  # fmt: skip
     """Integrate one impact's stage from ``(t0, y0)`` to its first terminal event (module docstring).
 
     Returns ``(t, status, nfev, nsteps, kind)``; the state at the stop goes to ``y_out``; ``info`` gets
     ``(t, h, v)`` of a non-finite right-hand side; accepted points go to ``hist`` (rows ``t, y``) while
-    it has room, their number to ``hist_n[0]``; only the events ``on`` (booleans) can fire."""
+    it has room, their number to ``hist_n[0]``; only the events ``on`` (booleans) can fire; ``ws`` is
+    the scratch space (:func:`_workspace`), reused from one solve to the next."""
     n = y0.shape[0]
     dirs = kn.DIRECTIONS[0] if P[kn.P_STAGE] == 1.0 else kn.DIRECTIONS[1]
-    C = np.empty(kn.N_C)
+    C, K, y, y_new, tmp, g_old, g_new, g_tmp, g_at, d_old, d_new, armed, Q = ws
     kn.derive(P, C)  # the stage's constants, once
-    K = np.empty((_NS + 1, n))
-    y = y0.copy()
-    y_new, tmp, scale, err = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    g_old, g_new, g_tmp = np.empty(_N_EV), np.empty(_N_EV), np.empty(_N_EV)
-    d_old, d_new = np.empty(_N_EV), np.empty(_N_EV)
-    armed = np.empty(_N_EV, dtype=np.bool_)
-    Q = np.empty((n, 4))
+    y[:] = y0
     t = t0
     y_out[:] = y0
     kn.rhs_point(y[0], y[1], P, C, regime, K[0])
@@ -412,9 +417,9 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
     kn.events_point(y[0], y[1], P, C, regime, g_old)
     for k in range(_N_EV):
         armed[k] = _armed_side(g_old[k], dirs[k])
-    h_abs = _initial_step(t0, y, K[0], P, C, regime, t_bound, rtol, atol, tmp, K[1])
+    h_abs = _initial_step(t0, y, K[0], P, C, regime, t_bound, rtol, atol, tmp, K[1], y_new)
     nfev += 1
-    _ev_slopes(y, -SLOPE_STEP * h_abs, K[0], P, C, regime, g_old, tmp, g_new, d_old)
+    _ev_slopes(y, -SLOPE_STEP * h_abs, K[0], P, C, regime, g_old, g_new, d_old)
     for k in range(_N_EV):  # the slope at the start looks ahead: (g(y + tau f) - g(y)) / SLOPE_STEP
         d_old[k] = -d_old[k]
     rejected = False
@@ -431,7 +436,7 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
         h = min(h_abs, t_bound - t)
         if not (h >= min_step):
             return t, -3, nfev, steps, _KIND_UNDERFLOW
-        en = _trial_step(t, y, h, P, C, regime, rtol, atol, K, tmp, y_new, err, scale, info)
+        en = _trial_step(t, y, h, P, C, regime, rtol, atol, K, y_new, info)
         nfev += _NS
         if en < 0.0:
             return t, -3, nfev, steps, _KIND_NONFINITE
@@ -441,13 +446,13 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
             continue
         # accepted: events at the step's end and their slopes
         kn.events_point(y_new[0], y_new[1], P, C, regime, g_new)
-        _ev_slopes(y_new, SLOPE_STEP * h, K[_NS], P, C, regime, g_new, tmp, g_tmp, d_new)
+        _ev_slopes(y_new, SLOPE_STEP * h, K[_NS], P, C, regime, g_new, g_tmp, d_new)
         steps += 1
         if _may_fire(g_old, g_new, d_old, d_new, dirs, armed, on):
             _dense_coefficients(K, Q, 0, 2)  # the event search interpolates (h, v) only
             x_min = 4.0 * _EPS * (abs(t) + abs(h)) / abs(h) + 4.0 * _EPS
-            x, k_ev = _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y, h, Q, P, C, regime, tmp,
-                                   g_tmp, on)  # fmt: skip
+            x, k_ev = _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y, h, Q, P, C, regime,
+                                   g_at, g_tmp, on)  # fmt: skip
             if k_ev >= 0:
                 _dense_coefficients(K, Q, 2, n)  # the works at the event
                 _dense(x, y, h, Q, y_out)
@@ -489,11 +494,12 @@ def _solve_strand(c, n_strands, t0, Y0, P, regime, rtol, atol, t_bound, max_step
     hist = np.empty((0, m + 1))
     hn = np.zeros(1, dtype=np.int64)
     y0, at = np.empty(m), np.empty(m)
+    ws = _workspace(m)
     for j in range(c, n, n_strands):
         y0[:] = Y0[:, j]
         at[:] = atol[:, j]
         t, st, nf, ns, kd = _solve_one(t0[j], y0, P[j], regime[j], rtol, at, t_bound, max_steps[j],
-                                       max_nfev[j], y_out, inf, hist, hn, on)  # fmt: skip
+                                       max_nfev[j], y_out, inf, hist, hn, on, ws)  # fmt: skip
         t_out[j], status[j], nfev[j], nsteps[j], kind[j] = t, st, nf, ns, kd
         Y_out[:, j] = y_out
         info[:, j] = inf
@@ -524,7 +530,7 @@ def _solve_one_history(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nf
                        on):  # fmt: skip
     """:func:`_solve_one` called from Python for one impact with a history buffer."""
     return _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_out, info, hist, hist_n,
-                      on)
+                      on, _workspace(y0.shape[0]))
 
 
 #: The history buffer of one impact's stage [accepted points] (``history=True`` only; past it the
