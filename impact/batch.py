@@ -60,6 +60,11 @@ _INV_PHI = (np.sqrt(5.0) - 1.0) / 2.0
 _N_EV = 3
 _NS_STATE = kn.N_STATE
 
+#: The decorator of the small helpers of the stepping loop: compiled, cached and inlined into their
+#: compiled callers (as the point functions of :mod:`impact.kernels`): a call that is not inlined passes
+#: each array argument with an atomic reference-count increment and decrement.
+_inline = numba.njit(cache=True, inline="always")
+
 #: Why a compiled solve stopped without an event (the ``kind`` output): the reasons' texts.
 _KIND_NONE, _KIND_STEPS, _KIND_NFEV, _KIND_UNDERFLOW, _KIND_NONFINITE = 0, 1, 2, 3, 4
 
@@ -67,14 +72,14 @@ _KIND_NONE, _KIND_STEPS, _KIND_NFEV, _KIND_UNDERFLOW, _KIND_NONFINITE = 0, 1, 2,
 # ---- the event rules of impact.events, for one impact --------------------------------------------
 
 
-@numba.njit(cache=True)
+@_inline
 def _crossed(g0, g1, d):
     up = (g0 <= 0.0) and (g1 >= 0.0) and (g0 != g1)
     down = (g0 >= 0.0) and (g1 <= 0.0) and (g0 != g1)
     return (up and d > 0) or (down and d < 0) or ((up or down) and d == 0)
 
 
-@numba.njit(cache=True)
+@_inline
 def _armed_side(g, d):
     if d > 0:
         return g < 0.0
@@ -83,7 +88,7 @@ def _armed_side(g, d):
     return g != 0.0
 
 
-@numba.njit(cache=True)
+@_inline
 def _firing_side(g, d):
     if d > 0:
         return g > 0.0
@@ -92,33 +97,33 @@ def _firing_side(g, d):
     return False
 
 
-@numba.njit(cache=True)
+@_inline
 def _candidate(g0, g1, d, armed):
     if armed:
         return _crossed(g0, g1, d)
     return _firing_side(g1, d) and not (d * (g1 - g0) < 0.0)
 
 
-@numba.njit(cache=True)
+@_inline
 def _turning(d0, d1, d):
     towards = not (d * d0 <= 0.0)  # NaN counts as towards
     return towards and (d * d1 < 0.0) and d != 0
 
 
-@numba.njit(cache=True)
+@_inline
 def _dense1(x, y_old, h, Q, i):
     """scipy's RK45 interpolant of component ``i`` at fraction ``x`` of the step (Horner)."""
     return y_old[i] + h * (x * (Q[i, 0] + x * (Q[i, 1] + x * (Q[i, 2] + x * Q[i, 3]))))
 
 
-@numba.njit(cache=True)
+@_inline
 def _dense(x, y_old, h, Q, out):
     """scipy's RK45 interpolant at fraction ``x`` of the step, every component."""
     for i in range(y_old.shape[0]):
         out[i] = _dense1(x, y_old, h, Q, i)
 
 
-@numba.njit(cache=True)
+@_inline
 def _value(x, k, y_old, h, Q, P, C, regime, g):
     """Event ``k`` at fraction ``x`` of the step (``k = -1``: all of them into ``g``). The events see
     ``(h, v)`` only: the work integrals are not interpolated."""
@@ -126,7 +131,7 @@ def _value(x, k, y_old, h, Q, P, C, regime, g):
     return g[k] if k >= 0 else 0.0
 
 
-@numba.njit(cache=True)
+@_inline
 def _sgn(x):
     return 1.0 if x > 0 else (-1.0 if x < 0 else x)
 
@@ -251,7 +256,7 @@ def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P,
 # ---- one stage of one impact ----------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@_inline
 def _rms_scaled(x, scale):
     s = 0.0
     for i in range(x.shape[0]):
@@ -259,7 +264,7 @@ def _rms_scaled(x, scale):
     return np.sqrt(s / x.shape[0])
 
 
-@numba.njit(cache=True)
+@_inline
 def _stage_sum(K, s, i):
     """``sum_q A[s, q] K[q, i]`` over the stages before ``s`` (in order)."""
     acc_ = 0.0
@@ -268,7 +273,18 @@ def _stage_sum(K, s, i):
     return acc_
 
 
-@numba.njit(cache=True)
+@_inline
+def _store(K, s, f):
+    """The right-hand side's tuple ``f`` into row ``s`` of ``K``; whether every component is finite."""
+    ok = True
+    for i in range(kn.N_STATE):
+        K[s, i] = f[i]
+        if not np.isfinite(f[i]):
+            ok = False
+    return ok
+
+
+@_inline
 def _finite(x):
     for i in range(x.shape[0]):
         if not np.isfinite(x[i]):
@@ -299,7 +315,7 @@ def _initial_step(t0, y0, f0, P, C, regime, t_bound, rtol, atol, tmp, f1, scale)
     return min(min(100.0 * h0, h1), interval)
 
 
-@numba.njit(cache=True)
+@_inline
 def _ev_slopes(y_end, back, f_end, P, C, regime, g_end, g_back, d):
     """The events' slopes at a point, per unit fraction of the step (:func:`impact.events.slopes`):
     ``(g(y_end) - g(y_end - back f_end)) / SLOPE_STEP`` (``back < 0``: ahead of the point)."""
@@ -308,7 +324,7 @@ def _ev_slopes(y_end, back, f_end, P, C, regime, g_end, g_back, d):
         d[k] = (g_end[k] - g_back[k]) / SLOPE_STEP
 
 
-@numba.njit(cache=True)
+@_inline
 def _trial_step(t, y, h, P, C, regime, rtol, atol, K, y_new, info):
     """One Dormand-Prince 5(4) trial step of size ``h`` from ``(t, y)`` (``K[0]`` = f(y)): the stages
     into ``K[1:]``, the new state into ``y_new``; returns scipy's scaled error norm, or -1.0 where a
@@ -317,8 +333,7 @@ def _trial_step(t, y, h, P, C, regime, rtol, atol, K, y_new, info):
     for s in range(1, _NS):  # the stages need (h, v) only: the works' stage values are never used
         h_s = y[0] + h * _stage_sum(K, s, 0)
         v_s = y[1] + h * _stage_sum(K, s, 1)
-        kn.rhs_point(h_s, v_s, P, C, regime, K[s])
-        if not _finite(K[s]):
+        if not _store(K, s, kn.rhs_values(h_s, v_s, P, C, regime)):
             info[0], info[1], info[2] = t + _C[s] * h, h_s, v_s
             return -1.0
     for i in range(n):  # every component: the works are the b-weighted quadrature of F_k v
@@ -326,8 +341,7 @@ def _trial_step(t, y, h, P, C, regime, rtol, atol, K, y_new, info):
         for q in range(_NS):
             acc_ += _B[q] * K[q, i]
         y_new[i] = y[i] + h * acc_
-    kn.rhs_point(y_new[0], y_new[1], P, C, regime, K[_NS])
-    if not _finite(K[_NS]):
+    if not _store(K, _NS, kn.rhs_values(y_new[0], y_new[1], P, C, regime)):
         info[0], info[1], info[2] = t + h, y_new[0], y_new[1]
         return -1.0
     acc_ = 0.0  # scipy's norm: rms over every component of err / (atol + max(|y|, |y_new|) rtol)
@@ -339,7 +353,7 @@ def _trial_step(t, y, h, P, C, regime, rtol, atol, K, y_new, info):
     return np.sqrt(acc_ / n)
 
 
-@numba.njit(cache=True)
+@_inline
 def _next_step(h, en, rejected):
     """scipy RK45's step-size rule: ``(next |h|, accepted)`` after a trial of error norm ``en`` (no
     growth right after a rejection)."""
@@ -351,7 +365,7 @@ def _next_step(h, en, rejected):
     return h * max(_MIN_FACTOR, _SAFETY * en**_ERR_EXP), False
 
 
-@numba.njit(cache=True)
+@_inline
 def _dense_coefficients(K, Q, lo, hi):
     """The quartic dense output's coefficients of the step (``Q = K^T P``, scipy's RK45), components
     ``lo`` to ``hi - 1``."""
@@ -363,7 +377,7 @@ def _dense_coefficients(K, Q, lo, hi):
             Q[i, c] = s_
 
 
-@numba.njit(cache=True)
+@_inline
 def _may_fire(g_old, g_new, d_old, d_new, dirs, armed, on):
     """Whether any enabled event may fire in the step: a sign change towards its side, or a slope that
     turns (a root pair inside the step) for an armed one."""
@@ -374,7 +388,7 @@ def _may_fire(g_old, g_new, d_old, d_new, dirs, armed, on):
     return False
 
 
-@numba.njit(cache=True)
+@_inline
 def _record(hist, hist_n, t, y):
     """Append the point ``(t, y)`` to ``hist`` while it has room."""
     if hist_n[0] < hist.shape[0]:
