@@ -76,8 +76,9 @@ REFERENCE_RTOL = 1e-11
 TOLERANCES = (1e-4, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
 TARGET_ERROR = 1e-6
 #: Where the fast integrator at the baseline's rtol has a (round-off) larger error than the baseline, its
-#: rows are refined at ``rtol 10^(-k/4)`` of it, for these ``k``, and the loosest one that is no worse taken.
-REFINE = (1, 2, 3)
+#: rows are refined at ``rtol 10^(-k/16)`` of it, for these ``k`` in turn, and the first (loosest) one that
+#: is no worse taken: sixteenths of a decade, since the miss is round-off and a quarter decade costs steps.
+REFINE = (1, 2, 4, 8, 12)
 _OUTPUT = Path("processed")
 
 
@@ -242,7 +243,7 @@ def work_precision(
         at_base = [r for r in rows if r["method"] == "batch" and r["rtol"] == base["rtol"]]
         if at_base and at_base[0]["error"] > base["error"]:  # missed by round-off: refine the fast rows
             for k in REFINE:
-                tol = base["rtol"] * 10.0 ** (-k / 4)
+                tol = base["rtol"] * 10.0 ** (-k / 16)
                 sec, res = _timed(lambda tol=tol: _run("batch", imp, tol), repeats)
                 row = {"method": "batch", "rtol": tol, "seconds_per_impact": sec / n_scenes,
                        "nfev_median": float(np.median(res.nfev)), **_errors(res, ref_dop)}  # fmt: skip
