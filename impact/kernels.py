@@ -9,7 +9,9 @@ callers use the very same functions:
   are thin Python wrappers that pack the stage parameters into ``P`` (:func:`pack`) and call the
   column loops at the end of this module (``*_cols``), which call the point functions;
 * the fast path: the compiled Dormand-Prince integrator of :mod:`impact.batch` calls the point
-  functions directly, inside its ``prange`` loop over impacts.
+  functions directly, inside its ``prange`` loop over impacts; the hot ones are inlined into it at
+  numba's level (``inline="always"``), and it takes the right-hand side and the event values as tuples
+  (:func:`rhs_values`, :func:`events_values`, which ``rhs_point`` and ``events_point`` write out).
 
 Parameter vector ``P`` (float64, length :data:`N_PAR`)
 ------------------------------------------------------

@@ -94,6 +94,13 @@ def test_both_paths_call_the_same_compiled_kernels():
     src = inspect.getsource(batch._solve_one.py_func)
     assert "kn.rhs_point(" in src and "kn.events_point(" in src
     assert kernels.KERNELS["rhs"] is kernels.rhs_point
+    # inside a step the integrator takes the same right-hand side as a tuple (rhs_values, which
+    # rhs_point writes out), and the event searches the same event values
+    assert "rhs_values(" in inspect.getsource(kernels.rhs_point.py_func)
+    assert "events_values(" in inspect.getsource(kernels.events_point.py_func)
+    assert batch._trial_step.py_func.__globals__["kn"] is kernels
+    assert "kn.rhs_values(" in inspect.getsource(batch._trial_step.py_func)
+    assert "kn.events_point(" in inspect.getsource(batch._value.py_func)
 
 
 def _random_points(n, seed):
