@@ -60,6 +60,11 @@ _INV_PHI = (np.sqrt(5.0) - 1.0) / 2.0
 _N_EV = 3
 _NS_STATE = kn.N_STATE
 
+#: The decorator of the small helpers of the stepping loop: compiled, cached and inlined into their
+#: compiled callers (as the point functions of :mod:`impact.kernels`): a call that is not inlined passes
+#: each array argument with an atomic reference-count increment and decrement.
+_inline = numba.njit(cache=True, inline="always")
+
 #: Why a compiled solve stopped without an event (the ``kind`` output): the reasons' texts.
 _KIND_NONE, _KIND_STEPS, _KIND_NFEV, _KIND_UNDERFLOW, _KIND_NONFINITE = 0, 1, 2, 3, 4
 
@@ -67,14 +72,14 @@ _KIND_NONE, _KIND_STEPS, _KIND_NFEV, _KIND_UNDERFLOW, _KIND_NONFINITE = 0, 1, 2,
 # ---- the event rules of impact.events, for one impact --------------------------------------------
 
 
-@numba.njit(cache=True)
+@_inline
 def _crossed(g0, g1, d):
     up = (g0 <= 0.0) and (g1 >= 0.0) and (g0 != g1)
     down = (g0 >= 0.0) and (g1 <= 0.0) and (g0 != g1)
     return (up and d > 0) or (down and d < 0) or ((up or down) and d == 0)
 
 
-@numba.njit(cache=True)
+@_inline
 def _armed_side(g, d):
     if d > 0:
         return g < 0.0
@@ -83,7 +88,7 @@ def _armed_side(g, d):
     return g != 0.0
 
 
-@numba.njit(cache=True)
+@_inline
 def _firing_side(g, d):
     if d > 0:
         return g > 0.0
@@ -92,41 +97,47 @@ def _firing_side(g, d):
     return False
 
 
-@numba.njit(cache=True)
+@_inline
 def _candidate(g0, g1, d, armed):
     if armed:
         return _crossed(g0, g1, d)
     return _firing_side(g1, d) and not (d * (g1 - g0) < 0.0)
 
 
-@numba.njit(cache=True)
+@_inline
 def _turning(d0, d1, d):
     towards = not (d * d0 <= 0.0)  # NaN counts as towards
     return towards and (d * d1 < 0.0) and d != 0
 
 
-@numba.njit(cache=True)
+@_inline
+def _dense1(x, y_old, h, Q, i):
+    """scipy's RK45 interpolant of component ``i`` at fraction ``x`` of the step (Horner)."""
+    return y_old[i] + h * (x * (Q[i, 0] + x * (Q[i, 1] + x * (Q[i, 2] + x * Q[i, 3]))))
+
+
+@_inline
 def _dense(x, y_old, h, Q, out):
-    """scipy's RK45 interpolant at fraction ``x`` of the step (Horner)."""
+    """scipy's RK45 interpolant at fraction ``x`` of the step, every component."""
     for i in range(y_old.shape[0]):
-        out[i] = y_old[i] + h * (x * (Q[i, 0] + x * (Q[i, 1] + x * (Q[i, 2] + x * Q[i, 3]))))
+        out[i] = _dense1(x, y_old, h, Q, i)
 
 
-@numba.njit(cache=True)
-def _value(x, k, y_old, h, Q, P, C, regime, ytmp, g):
-    """Event ``k`` at fraction ``x`` of the step (``k = -1``: all of them into ``g``)."""
-    _dense(x, y_old, h, Q, ytmp)
-    kn.events_point(ytmp[0], ytmp[1], P, C, regime, g)
+@_inline
+def _value(x, k, y_old, h, Q, P, C, regime, g):
+    """Event ``k`` at fraction ``x`` of the step (``k = -1``: all of them into ``g``). The events see
+    ``(h, v)`` only: the work integrals are not interpolated."""
+    kn.events_point(_dense1(x, y_old, h, Q, 0), _dense1(x, y_old, h, Q, 1), P, C, regime, g)
     return g[k] if k >= 0 else 0.0
 
 
-@numba.njit(cache=True)
+@_inline
 def _sgn(x):
     return 1.0 if x > 0 else (-1.0 if x < 0 else x)
 
 
 @numba.njit(cache=True)
-def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, C, regime, ytmp, g):
+def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, C, regime, g):
     x = a if fa == 0.0 else b
     if not (fa * fb < 0.0 and np.isfinite(fa) and np.isfinite(fb)):
         return x
@@ -136,7 +147,7 @@ def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, C, regime, ytmp, g):
         xr = (a * fb - b * fa) / (den if den != 0.0 else 1.0)
         if not (xr > a and xr < b) or den == 0.0:
             xr = 0.5 * (a + b)
-        fx = _value(xr, k, y_old, h, Q, P, C, regime, ytmp, g)
+        fx = _value(xr, k, y_old, h, Q, P, C, regime, g)
         x = xr
         left = _sgn(fx) == _sgn(fa)
         if left and side == 1:
@@ -154,11 +165,11 @@ def _illinois(k, a, b, fa, fb, tol, y_old, h, Q, P, C, regime, ytmp, g):
 
 
 @numba.njit(cache=True)
-def _extremum(k, d, y_old, h, Q, P, C, regime, ytmp, g):
+def _extremum(k, d, y_old, h, Q, P, C, regime, g):
     a, b = 0.0, 1.0
     c, e = b - _INV_PHI * (b - a), a + _INV_PHI * (b - a)
-    fc = d * _value(c, k, y_old, h, Q, P, C, regime, ytmp, g)
-    fe = d * _value(e, k, y_old, h, Q, P, C, regime, ytmp, g)
+    fc = d * _value(c, k, y_old, h, Q, P, C, regime, g)
+    fe = d * _value(e, k, y_old, h, Q, P, C, regime, g)
     x_hit = c if fc >= fe else e
     top = fc if fc >= fe else fe
     hit = (top >= 0.0) and np.isfinite(fc) and np.isfinite(fe)
@@ -173,7 +184,7 @@ def _extremum(k, d, y_old, h, Q, P, C, regime, ytmp, g):
                 a, c, fc = c, e, fe
                 e = a + _INV_PHI * (b - a)
                 new_x = e
-            f_new = d * _value(new_x, k, y_old, h, Q, P, C, regime, ytmp, g)
+            f_new = d * _value(new_x, k, y_old, h, Q, P, C, regime, g)
             if left:
                 fc = f_new
             else:
@@ -181,11 +192,11 @@ def _extremum(k, d, y_old, h, Q, P, C, regime, ytmp, g):
             if f_new >= 0.0:
                 x_hit, hit = new_x, True
                 break
-    return x_hit, _value(x_hit, k, y_old, h, Q, P, C, regime, ytmp, g), hit
+    return x_hit, _value(x_hit, k, y_old, h, Q, P, C, regime, g), hit
 
 
 @numba.njit(cache=True)
-def _locate(k, top, g_start, g_top, d, armed, x_min, y_old, h, Q, P, C, regime, ytmp, g):
+def _locate(k, top, g_start, g_top, d, armed, x_min, y_old, h, Q, P, C, regime, g):
     lo, hi, g_lo, g_hi = 0.0, top, g_start, g_top
     bracket = armed
     if not armed:  # the arming scan: x = top 2^-i until the value is on the arming side
@@ -196,20 +207,21 @@ def _locate(k, top, g_start, g_top, d, armed, x_min, y_old, h, Q, P, C, regime, 
             x = 0.5 * x
             if not (x >= x_min):
                 break
-            gx = _value(x, k, y_old, h, Q, P, C, regime, ytmp, g)
+            gx = _value(x, k, y_old, h, Q, P, C, regime, g)
             if _armed_side(gx, d):
                 lo, g_lo, found = x, gx, True
                 break
             hi, g_hi = x, gx
         bracket = found  # not found: the event holds at the step's start
     if bracket:
-        return _illinois(k, lo, hi, g_lo, g_hi, x_min, y_old, h, Q, P, C, regime, ytmp, g)
+        return _illinois(k, lo, hi, g_lo, g_hi, x_min, y_old, h, Q, P, C, regime, g)
     return 0.0
 
 
 @numba.njit(cache=True)
-def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P, C, regime, ytmp, g, on):
-    """:func:`impact.events.first_event` for one impact (the events ``on``): ``(x, k)`` or ``(inf, -1)``."""
+def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P, C, regime, g_at, g, on):
+    """:func:`impact.events.first_event` for one impact (the events ``on``): ``(x, k)`` or ``(inf, -1)``
+    (``g_at``, ``g``: scratch for the event values)."""
     best_x, best_k = np.inf, -1
     for k in range(_N_EV):
         if not on[k]:
@@ -218,23 +230,22 @@ def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P,
         turn = _turning(d_old[k], d_new[k], dirs[k]) and armed[k] and not cand
         top, g_top, go = 1.0, g_new[k], cand
         if turn:  # a pair of roots around an extremum inside the step: bracket up to the extremum
-            x_ext, g_ext, hit = _extremum(k, dirs[k], y_old, h, Q, P, C, regime, ytmp, g)
+            x_ext, g_ext, hit = _extremum(k, dirs[k], y_old, h, Q, P, C, regime, g)
             if hit:
                 go, top, g_top = True, x_ext, g_ext
         if go:
-            xk = _locate(k, top, g_old[k], g_top, dirs[k], armed[k], x_min, y_old, h, Q, P, C, regime, ytmp,
+            xk = _locate(k, top, g_old[k], g_top, dirs[k], armed[k], x_min, y_old, h, Q, P, C, regime,
                          g)
             if xk < best_x:
                 best_x, best_k = xk, k
     if best_k >= 0 and best_x > 0.0:  # re-check every event at the earliest one
-        g_at = np.empty(_N_EV)
         for _ in range(_N_EV):
-            _value(best_x, -1, y_old, h, Q, P, C, regime, ytmp, g_at)
+            _value(best_x, -1, y_old, h, Q, P, C, regime, g_at)
             changed = False
             for k in range(_N_EV):
                 if on[k] and k != best_k and _candidate(g_old[k], g_at[k], dirs[k], armed[k]):
                     xk = _locate(k, best_x, g_old[k], g_at[k], dirs[k], armed[k], x_min, y_old, h, Q, P,
-                                 C, regime, ytmp, g)  # fmt: skip
+                                 C, regime, g)  # fmt: skip
                     if xk < best_x:
                         best_x, best_k, changed = xk, k, True
             if not changed or not best_x > 0.0:
@@ -245,7 +256,7 @@ def _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y_old, h, Q, P,
 # ---- one stage of one impact ----------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@_inline
 def _rms_scaled(x, scale):
     s = 0.0
     for i in range(x.shape[0]):
@@ -253,7 +264,27 @@ def _rms_scaled(x, scale):
     return np.sqrt(s / x.shape[0])
 
 
-@numba.njit(cache=True)
+@_inline
+def _stage_sum(K, s, i):
+    """``sum_q A[s, q] K[q, i]`` over the stages before ``s`` (in order)."""
+    acc_ = 0.0
+    for q in range(s):
+        acc_ += _A[s, q] * K[q, i]
+    return acc_
+
+
+@_inline
+def _store(K, s, f):
+    """The right-hand side's tuple ``f`` into row ``s`` of ``K``; whether every component is finite."""
+    ok = True
+    for i in range(kn.N_STATE):
+        K[s, i] = f[i]
+        if not np.isfinite(f[i]):
+            ok = False
+    return ok
+
+
+@_inline
 def _finite(x):
     for i in range(x.shape[0]):
         if not np.isfinite(x[i]):
@@ -262,11 +293,10 @@ def _finite(x):
 
 
 @numba.njit(cache=True)
-def _initial_step(t0, y0, f0, P, C, regime, t_bound, rtol, atol, tmp, f1):
-    """scipy's ``select_initial_step`` (Hairer, Norsett & Wanner II.4)."""
+def _initial_step(t0, y0, f0, P, C, regime, t_bound, rtol, atol, tmp, f1, scale):
+    """scipy's ``select_initial_step`` (Hairer, Norsett & Wanner II.4); ``tmp``, ``scale``: scratch."""
     n = y0.shape[0]
     interval = max(t_bound - t0, 0.0)
-    scale = np.empty(n)
     for i in range(n):
         scale[i] = atol[i] + abs(y0[i]) * rtol
     d0, d1 = _rms_scaled(y0, scale), _rms_scaled(f0, scale)
@@ -285,52 +315,45 @@ def _initial_step(t0, y0, f0, P, C, regime, t_bound, rtol, atol, tmp, f1):
     return min(min(100.0 * h0, h1), interval)
 
 
-@numba.njit(cache=True)
-def _ev_slopes(y_end, back, f_end, P, C, regime, g_end, tmp, g_back, d):
+@_inline
+def _ev_slopes(y_end, back, f_end, P, C, regime, g_end, g_back, d):
     """The events' slopes at a point, per unit fraction of the step (:func:`impact.events.slopes`):
     ``(g(y_end) - g(y_end - back f_end)) / SLOPE_STEP`` (``back < 0``: ahead of the point)."""
-    for i in range(y_end.shape[0]):
-        tmp[i] = y_end[i] - back * f_end[i]
-    kn.events_point(tmp[0], tmp[1], P, C, regime, g_back)
+    kn.events_point(y_end[0] - back * f_end[0], y_end[1] - back * f_end[1], P, C, regime, g_back)
     for k in range(_N_EV):
         d[k] = (g_end[k] - g_back[k]) / SLOPE_STEP
 
 
-@numba.njit(cache=True)
-def _trial_step(t, y, h, P, C, regime, rtol, atol, K, tmp, y_new, err, scale, info):
+@_inline
+def _trial_step(t, y, h, P, C, regime, rtol, atol, K, y_new, info):
     """One Dormand-Prince 5(4) trial step of size ``h`` from ``(t, y)`` (``K[0]`` = f(y)): the stages
     into ``K[1:]``, the new state into ``y_new``; returns scipy's scaled error norm, or -1.0 where a
     stage's right-hand side is not finite (``info`` then gets its ``(t, h, v)``)."""
     n = y.shape[0]
-    for s in range(1, _NS):
-        for i in range(n):
-            acc_ = 0.0
-            for q in range(s):
-                acc_ += _A[s, q] * K[q, i]
-            tmp[i] = y[i] + h * acc_
-        kn.rhs_point(tmp[0], tmp[1], P, C, regime, K[s])
-        if not _finite(K[s]):
-            info[0], info[1], info[2] = t + _C[s] * h, tmp[0], tmp[1]
+    for s in range(1, _NS):  # the stages need (h, v) only: the works' stage values are never used
+        h_s = y[0] + h * _stage_sum(K, s, 0)
+        v_s = y[1] + h * _stage_sum(K, s, 1)
+        if not _store(K, s, kn.rhs_values(h_s, v_s, P, C, regime)):
+            info[0], info[1], info[2] = t + _C[s] * h, h_s, v_s
             return -1.0
-    for i in range(n):
+    for i in range(n):  # every component: the works are the b-weighted quadrature of F_k v
         acc_ = 0.0
         for q in range(_NS):
             acc_ += _B[q] * K[q, i]
         y_new[i] = y[i] + h * acc_
-    kn.rhs_point(y_new[0], y_new[1], P, C, regime, K[_NS])
-    if not _finite(K[_NS]):
+    if not _store(K, _NS, kn.rhs_values(y_new[0], y_new[1], P, C, regime)):
         info[0], info[1], info[2] = t + h, y_new[0], y_new[1]
         return -1.0
+    acc_ = 0.0  # scipy's norm: rms over every component of err / (atol + max(|y|, |y_new|) rtol)
     for i in range(n):
         e = 0.0
         for q in range(_NS + 1):
             e += _E[q] * K[q, i]
-        err[i] = h * e
-        scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
-    return _rms_scaled(err, scale)
+        acc_ += (h * e / (atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol)) ** 2
+    return np.sqrt(acc_ / n)
 
 
-@numba.njit(cache=True)
+@_inline
 def _next_step(h, en, rejected):
     """scipy RK45's step-size rule: ``(next |h|, accepted)`` after a trial of error norm ``en`` (no
     growth right after a rejection)."""
@@ -342,10 +365,11 @@ def _next_step(h, en, rejected):
     return h * max(_MIN_FACTOR, _SAFETY * en**_ERR_EXP), False
 
 
-@numba.njit(cache=True)
-def _dense_coefficients(K, Q):
-    """The quartic dense output's coefficients of the step (``Q = K^T P``, scipy's RK45)."""
-    for i in range(Q.shape[0]):
+@_inline
+def _dense_coefficients(K, Q, lo, hi):
+    """The quartic dense output's coefficients of the step (``Q = K^T P``, scipy's RK45), components
+    ``lo`` to ``hi - 1``."""
+    for i in range(lo, hi):
         for c in range(4):
             s_ = 0.0
             for q in range(_NS + 1):
@@ -353,7 +377,7 @@ def _dense_coefficients(K, Q):
             Q[i, c] = s_
 
 
-@numba.njit(cache=True)
+@_inline
 def _may_fire(g_old, g_new, d_old, d_new, dirs, armed, on):
     """Whether any enabled event may fire in the step: a sign change towards its side, or a slope that
     turns (a root pair inside the step) for an armed one."""
@@ -364,7 +388,7 @@ def _may_fire(g_old, g_new, d_old, d_new, dirs, armed, on):
     return False
 
 
-@numba.njit(cache=True)
+@_inline
 def _record(hist, hist_n, t, y):
     """Append the point ``(t, y)`` to ``hist`` while it has room."""
     if hist_n[0] < hist.shape[0]:
@@ -374,23 +398,29 @@ def _record(hist, hist_n, t, y):
 
 
 @numba.njit(cache=True)
-def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_out, info, hist, hist_n, on):
+def _workspace(n):
+    """The scratch arrays of :func:`_solve_one` for a state of ``n`` components, allocated once per
+    strand: the stage constants, the stages ``K``, the state and the trial state, a point, the event
+    values and slopes at both ends of a step (and two more), the events' arming, the dense output."""
+    g = np.empty((6, _N_EV))
+    return (np.empty(kn.N_C), np.empty((_NS + 1, n)), np.empty(n), np.empty(n), np.empty(n), g[0], g[1], g[2],
+            g[3], g[4], g[5], np.empty(_N_EV, dtype=np.bool_), np.empty((n, 4)))  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_out, info, hist, hist_n, on,
+               ws):  # fmt: skip
     """Integrate one impact's stage from ``(t0, y0)`` to its first terminal event (module docstring).
 
     Returns ``(t, status, nfev, nsteps, kind)``; the state at the stop goes to ``y_out``; ``info`` gets
     ``(t, h, v)`` of a non-finite right-hand side; accepted points go to ``hist`` (rows ``t, y``) while
-    it has room, their number to ``hist_n[0]``; only the events ``on`` (booleans) can fire."""
+    it has room, their number to ``hist_n[0]``; only the events ``on`` (booleans) can fire; ``ws`` is
+    the scratch space (:func:`_workspace`), reused from one solve to the next."""
     n = y0.shape[0]
     dirs = kn.DIRECTIONS[0] if P[kn.P_STAGE] == 1.0 else kn.DIRECTIONS[1]
-    C = np.empty(kn.N_C)
+    C, K, y, y_new, tmp, g_old, g_new, g_tmp, g_at, d_old, d_new, armed, Q = ws
     kn.derive(P, C)  # the stage's constants, once
-    K = np.empty((_NS + 1, n))
-    y = y0.copy()
-    y_new, tmp, scale, err = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    g_old, g_new, g_tmp = np.empty(_N_EV), np.empty(_N_EV), np.empty(_N_EV)
-    d_old, d_new = np.empty(_N_EV), np.empty(_N_EV)
-    armed = np.empty(_N_EV, dtype=np.bool_)
-    Q = np.empty((n, 4))
+    y[:] = y0
     t = t0
     y_out[:] = y0
     kn.rhs_point(y[0], y[1], P, C, regime, K[0])
@@ -401,9 +431,9 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
     kn.events_point(y[0], y[1], P, C, regime, g_old)
     for k in range(_N_EV):
         armed[k] = _armed_side(g_old[k], dirs[k])
-    h_abs = _initial_step(t0, y, K[0], P, C, regime, t_bound, rtol, atol, tmp, K[1])
+    h_abs = _initial_step(t0, y, K[0], P, C, regime, t_bound, rtol, atol, tmp, K[1], y_new)
     nfev += 1
-    _ev_slopes(y, -SLOPE_STEP * h_abs, K[0], P, C, regime, g_old, tmp, g_new, d_old)
+    _ev_slopes(y, -SLOPE_STEP * h_abs, K[0], P, C, regime, g_old, g_new, d_old)
     for k in range(_N_EV):  # the slope at the start looks ahead: (g(y + tau f) - g(y)) / SLOPE_STEP
         d_old[k] = -d_old[k]
     rejected = False
@@ -420,7 +450,7 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
         h = min(h_abs, t_bound - t)
         if not (h >= min_step):
             return t, -3, nfev, steps, _KIND_UNDERFLOW
-        en = _trial_step(t, y, h, P, C, regime, rtol, atol, K, tmp, y_new, err, scale, info)
+        en = _trial_step(t, y, h, P, C, regime, rtol, atol, K, y_new, info)
         nfev += _NS
         if en < 0.0:
             return t, -3, nfev, steps, _KIND_NONFINITE
@@ -430,14 +460,15 @@ def _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_ou
             continue
         # accepted: events at the step's end and their slopes
         kn.events_point(y_new[0], y_new[1], P, C, regime, g_new)
-        _ev_slopes(y_new, SLOPE_STEP * h, K[_NS], P, C, regime, g_new, tmp, g_tmp, d_new)
+        _ev_slopes(y_new, SLOPE_STEP * h, K[_NS], P, C, regime, g_new, g_tmp, d_new)
         steps += 1
         if _may_fire(g_old, g_new, d_old, d_new, dirs, armed, on):
-            _dense_coefficients(K, Q)
+            _dense_coefficients(K, Q, 0, 2)  # the event search interpolates (h, v) only
             x_min = 4.0 * _EPS * (abs(t) + abs(h)) / abs(h) + 4.0 * _EPS
-            x, k_ev = _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y, h, Q, P, C, regime, tmp,
-                                   g_tmp, on)  # fmt: skip
+            x, k_ev = _first_event(g_old, g_new, dirs, armed, x_min, d_old, d_new, y, h, Q, P, C, regime,
+                                   g_at, g_tmp, on)  # fmt: skip
             if k_ev >= 0:
+                _dense_coefficients(K, Q, 2, n)  # the works at the event
                 _dense(x, y, h, Q, y_out)
                 _record(hist, hist_n, t + x * h, y_out)
                 return t + x * h, k_ev, nfev, steps, _KIND_NONE
@@ -477,11 +508,12 @@ def _solve_strand(c, n_strands, t0, Y0, P, regime, rtol, atol, t_bound, max_step
     hist = np.empty((0, m + 1))
     hn = np.zeros(1, dtype=np.int64)
     y0, at = np.empty(m), np.empty(m)
+    ws = _workspace(m)
     for j in range(c, n, n_strands):
         y0[:] = Y0[:, j]
         at[:] = atol[:, j]
         t, st, nf, ns, kd = _solve_one(t0[j], y0, P[j], regime[j], rtol, at, t_bound, max_steps[j],
-                                       max_nfev[j], y_out, inf, hist, hn, on)  # fmt: skip
+                                       max_nfev[j], y_out, inf, hist, hn, on, ws)  # fmt: skip
         t_out[j], status[j], nfev[j], nsteps[j], kind[j] = t, st, nf, ns, kd
         Y_out[:, j] = y_out
         info[:, j] = inf
@@ -512,7 +544,7 @@ def _solve_one_history(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nf
                        on):  # fmt: skip
     """:func:`_solve_one` called from Python for one impact with a history buffer."""
     return _solve_one(t0, y0, P, regime, rtol, atol, t_bound, max_steps, max_nfev, y_out, info, hist, hist_n,
-                      on)
+                      on, _workspace(y0.shape[0]))
 
 
 #: The history buffer of one impact's stage [accepted points] (``history=True`` only; past it the
