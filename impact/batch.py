@@ -34,7 +34,6 @@ from typing import Any
 import numba
 import numpy as np
 from numba import prange
-from scipy.integrate import RK45
 
 from . import kernels as kn
 from .events import ROOT_ITER, SLOPE_STEP
@@ -43,15 +42,34 @@ from .solvers import FAILED, STEP_LIMIT, T_BOUND, StageSolution, non_finite_mess
 
 __all__ = ["BatchBackend", "solve_columns", "solve_columns_serial"]
 
-# Dormand-Prince 5(4), exactly scipy's RK45 tableau, controller constants and interpolant.
-_A = np.ascontiguousarray(RK45.A, dtype=float)
-_B = np.ascontiguousarray(RK45.B, dtype=float)
-_C = np.ascontiguousarray(RK45.C, dtype=float)
-_E = np.ascontiguousarray(RK45.E, dtype=float)
-_P = np.ascontiguousarray(RK45.P, dtype=float)
-_NS = RK45.n_stages  # 6 stages; K has 7 rows (the last is f at the step's end, FSAL)
-_ERR_EXP = -1.0 / (RK45.error_estimator_order + 1)
-_INIT_EXP = 1.0 / (RK45.error_estimator_order + 1)
+# Dormand-Prince 5(4) (Dormand & Prince 1980, J. Comput. Appl. Math. 6, 19) with the quartic dense
+# output of Shampine (1986, Math. Comp. 46, 135): the coefficients of scipy's RK45, written out here so
+# that a sweep does not import scipy.integrate (~37 MB of scipy.optimize/sparse/spatial beside it);
+# tests/test_impact_batch.py checks them against scipy.integrate.RK45 value for value.
+_C = np.array([0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1])
+_A = np.array([
+    [0, 0, 0, 0, 0],
+    [1 / 5, 0, 0, 0, 0],
+    [3 / 40, 9 / 40, 0, 0, 0],
+    [44 / 45, -56 / 15, 32 / 9, 0, 0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+])
+_B = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+_E = np.array([-71 / 57600, 0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
+_P = np.array([
+    [1, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+    [0, 0, 0, 0],
+    [0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+    [0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+    [0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
+    [0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+    [0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+])
+_NS = 6  # stages; K has 7 rows (the last is f at the step's end, FSAL)
+_ERROR_ORDER = 4  # the embedded error estimator's order
+_ERR_EXP = -1.0 / (_ERROR_ORDER + 1)
+_INIT_EXP = 1.0 / (_ERROR_ORDER + 1)
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
 _EPS = float(np.finfo(float).eps)
 _SCAN = 64

@@ -63,7 +63,6 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from scipy import integrate
 
 from .events import SLOPE_STEP, armed_side, first_event, resolution, slopes, to_search
 
@@ -233,7 +232,13 @@ class ScipyBackend:
 
     def __init__(self, name: str) -> None:
         self.name = name
-        self.solver_class = getattr(integrate, name)
+
+    @property
+    def solver_class(self) -> type:
+        """The scipy solver class, imported on first use (a sweep never needs scipy.integrate)."""
+        from scipy import integrate
+
+        return getattr(integrate, self.name)
 
     def solve(self, fun, t0, y0, params, events, *, t_bound, rtol, atol, max_steps, history=False,
               max_nfev=None, deadline=None):  # fmt: skip

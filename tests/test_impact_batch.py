@@ -122,3 +122,27 @@ def test_afm_particle_on_a_water_film():
     ref = simulate(s.params(), method="DOP853", rtol=1e-11)
     assert fast.outcome[0] == ref.outcome
     assert abs(fast.v3[0] - ref.v3) < 1e-6 * abs(fast.v0[0])
+
+
+def test_the_tableau_is_scipys_rk45_value_for_value():
+    """The coefficients written out in impact.batch are scipy RK45's (tableau, error weights, dense
+    output, orders), so the compiled integrator steps as scipy's does."""
+    from scipy.integrate import RK45
+
+    from impact import batch
+
+    for name in "ABCEP":
+        ours, theirs = getattr(batch, f"_{name}"), np.asarray(getattr(RK45, name), dtype=float)
+        assert ours.dtype == np.float64 and ours.flags.c_contiguous, name
+        np.testing.assert_array_equal(ours, theirs, err_msg=name)
+    assert batch._NS == RK45.n_stages and batch._ERROR_ORDER == RK45.error_estimator_order
+
+
+def test_a_sweep_does_not_import_scipy_integrate():
+    """impact.sweep (the compiled path) leaves scipy.integrate unimported: ~37 MB of every sweep."""
+    import subprocess
+    import sys
+
+    code = "import sys, impact.sweep, impact.batch; print('scipy.integrate' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stderr
