@@ -11,7 +11,7 @@ import numpy as np
 from ..curves import QUALITY_FLAGS
 from . import settings
 from .blocks import block_size
-from .segments import Approach, approach_ends, contact_samples, retract_block
+from .segments import Approach, approach_plan, approach_rows, contact_samples, retract_block
 from .settings import (
     CHUNK,
     DEFAULT_EVENT_FRACTION,
@@ -162,8 +162,8 @@ def pulloff_arrays(
     out = _empty_result(n)
     out["quality"][nret == 0] |= _F["no_retract"]
     b = block_size(nret)
-    app = approach_ends(y, z, None if seg is None else np.asarray(seg), b, first)
-    out["n_approach"] = app.n.astype(np.int64)
+    plan = approach_plan(None if seg is None else np.asarray(seg), b, first, n)
+    out["n_approach"] = plan.n.astype(np.int64)
     nb = yr.shape[1] // b
     ok = (nret >= MIN_BLOCKS * b) & (nb >= MIN_BLOCKS)
     out["quality"][(nret > 0) & ~ok] |= _F["no_free_baseline"]
@@ -172,14 +172,16 @@ def pulloff_arrays(
     sel = slice(None) if ok.all() else np.flatnonzero(ok)
     if not ok.all():
         yr, zr = yr[sel], zr[sel]
-    app_sel, nret_sel = Approach(*(a[sel] for a in app)), nret[sel]
+    nret_sel = nret[sel]
+    rows_of = (lambda rows: rows) if ok.all() else (lambda rows: sel[rows])  # rows of y, z and plan
     from ._kernels import settings_vector
 
     P = settings_vector()  # read once per call: a changed setting changes this result
     def chunk(i: int) -> dict[str, np.ndarray]:  # chunks: the work arrays stay in the CPU cache
-        rows = slice(i, i + CHUNK)
-        return _core(yr[rows], zr[rows], b, nb, Approach(*(a[rows] for a in app_sel)), nret_sel[rows],
-                     method, event_fraction, event_sigma, P)
+        rows = slice(i, i + CHUNK)  # the approach's ends too: a curve's result is its own rows'
+        full = rows_of(rows)
+        app = approach_rows(y[full], z[full], plan.rows(full))
+        return _core(yr[rows], zr[rows], b, nb, app, nret_sel[rows], method, event_fraction, event_sigma, P)
 
     parts = _map_chunks(chunk, range(0, yr.shape[0], CHUNK))
     for key in parts[0]:

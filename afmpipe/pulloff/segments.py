@@ -96,34 +96,64 @@ def _approach_span(seg: np.ndarray, first_retract: np.ndarray | None):
     return n_app, first
 
 
-def approach_ends(y: np.ndarray, z: np.ndarray, seg: np.ndarray | None, block: int,
-                  first_retract: np.ndarray | None = None) -> Approach:
-    """The approach segment's far baseline and last samples, per curve (no approach: NaN, n = 0).
+class ApproachPlan(NamedTuple):
+    """Which samples :func:`approach_rows` averages, per curve: the approach's sample count and first
+    sample, the contact samples at its end, and the far blocks' width (one for all curves)."""
+
+    n: np.ndarray
+    first: np.ndarray
+    m: np.ndarray
+    width: int
+    m_max: int
+
+    def rows(self, rows) -> ApproachPlan:
+        """The plan of some curves (``rows``: a slice or indices), the width kept."""
+        return self._replace(n=self.n[rows], first=self.first[rows], m=self.m[rows])
+
+
+def approach_plan(seg: np.ndarray | None, block: int, first_retract: np.ndarray | None = None,
+                  n_rows: int = 0) -> ApproachPlan:
+    """The :class:`ApproachPlan` of every curve (``n_rows``: their number when ``seg`` is None); the
+    far blocks are ``block`` samples wide, or an eighth of the shortest usable approach."""
+    if seg is None or seg.shape[0] == 0:
+        zero = np.zeros(n_rows if seg is None else 0, dtype=np.int64)
+        return ApproachPlan(zero, zero, zero, 2, 0)
+    n_app, first = _approach_span(seg, first_retract)
+    ok = n_app >= MIN_APPROACH
+    width = max(2, int(min(block, max(int(n_app[ok].min()) // 8, 2)))) if ok.any() else 2
+    m = contact_samples(n_app)
+    as_int = np.ascontiguousarray
+    return ApproachPlan(n_app, as_int(first, dtype=np.int64), as_int(m, dtype=np.int64), width,
+                        int(m.max()) if ok.any() else 0)
+
+
+def approach_rows(y: np.ndarray, z: np.ndarray, plan: ApproachPlan) -> Approach:
+    """The approach segment's far baseline and last samples of the curves of ``plan`` (no approach:
+    NaN, n = 0); each curve's result depends on its own rows only.
 
     The approach is the block of samples labelled approach, in time order far -> contact; the line
     through its last ``contact_samples(n)`` samples, at the last one (the turning point), is compared
-    with the line through the means of ``block`` samples at its start and at its middle (the far
+    with the line through the means of ``plan.width`` samples at its start and at its middle (the far
     part, away from any long-range attraction).
     """
-    n_rows = y.shape[0]
-    nan = np.full(n_rows, np.nan)
-    if seg is None or n_rows == 0:
-        return Approach(np.zeros(n_rows, dtype=np.int64), nan, nan)
-    n_app, first = _approach_span(seg, first_retract)
-    ok = n_app >= MIN_APPROACH
+    nan = np.full(y.shape[0], np.nan)
+    ok = plan.n >= MIN_APPROACH
     if not ok.any():
-        return Approach(n_app, nan, nan)
-    width = max(2, int(min(block, max(int(n_app[ok].min()) // 8, 2))))
+        return Approach(plan.n, nan, nan)
     from ._kernels import approach_means
 
-    m = contact_samples(n_app)
     # the block means at the start and the middle, the line through the last m samples at the last
-    ends = approach_means(y, z, np.ascontiguousarray(first, dtype=np.int64),
-                          np.ascontiguousarray(n_app, dtype=np.int64), width,
-                          np.ascontiguousarray(m, dtype=np.int64), int(m.max()))
+    ends = approach_means(y, z, plan.first, np.ascontiguousarray(plan.n, dtype=np.int64), plan.width,
+                          plan.m, plan.m_max)
     far_y, far_z, mid_y, mid_z, end_y, end_z = ends.T
     with np.errstate(invalid="ignore", divide="ignore"):
         slope = (mid_y - far_y) / (mid_z - far_z)
     slope = np.where(np.isfinite(slope), slope, 0.0)
     base = far_y + slope * (end_z - far_z)
-    return Approach(n_app, np.where(ok, end_y, np.nan), np.where(ok, base, np.nan))
+    return Approach(plan.n, np.where(ok, end_y, np.nan), np.where(ok, base, np.nan))
+
+
+def approach_ends(y: np.ndarray, z: np.ndarray, seg: np.ndarray | None, block: int,
+                  first_retract: np.ndarray | None = None) -> Approach:
+    """:func:`approach_rows` of every curve (:func:`approach_plan` of ``seg``)."""
+    return approach_rows(y, z, approach_plan(seg, block, first_retract, y.shape[0]))
