@@ -199,3 +199,25 @@ def test_a_line_longer_than_the_limit_is_named_wherever_it_lies():
             check_line_length(b"\n".join(lines), "f", limit)
         assert err.value.line == at + 1 and f"{limit + 1 + at} bytes" in err.value.message
 
+
+
+def test_a_large_file_hashed_beside_its_parse_is_its_sha256(tmp_path):
+    """A file over HASH_THREAD_BYTES is hashed on the second thread: the stored sha256 is the file's
+    (hashlib of its bytes, computed here apart), and a damaged large file still fails clearly."""
+    import hashlib
+
+    from afmpipe.io import HASH_THREAD_BYTES
+
+    n = 60_000
+    seg = np.r_[np.zeros(n // 2, int), np.full(n - n // 2, 2)]
+    h = np.r_[np.linspace(1e-6, 0, n // 2), np.linspace(0, 1e-6, n - n // 2)]
+    p = write_afmtext(tmp_path / "big.txt", piezo_height=h,
+                      deflection=np.random.default_rng(1).normal(0, 1e-2, n), segment=seg,
+                      spring_constant=40.0, deflection_sensitivity=50e-9)
+    data = p.read_bytes()
+    assert len(data) >= HASH_THREAD_BYTES
+    assert read_curves(p).file_sha256.item() == hashlib.sha256(data).hexdigest()
+    bad = tmp_path / "bad.txt"
+    bad.write_bytes(data[: len(data) // 2] + b"1.0 nonsense 2.0 3\n" + data[len(data) // 2:])
+    with pytest.raises(FormatError):
+        read_curves(bad)

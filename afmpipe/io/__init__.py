@@ -165,11 +165,30 @@ def pick_reader(path: str | os.PathLike[str], head: bytes, group=None) -> Reader
     )
 
 
+#: Files at least this large [bytes] are hashed on a second thread while they are parsed (pandas'
+#: tokenizer and hashlib both release the GIL): on an idle 2-core machine a 200 k-point text file
+#: (5 MB, ~9 ms of sha256) read in 35-51 ms instead of 42-56 ms. Smaller files are hashed inline:
+#: handing the work to a thread costs more than the hash of a few hundred kB.
+HASH_THREAD_BYTES = 1 << 20
+_HASHER: list = []  # the one hashing thread's executor, made on first use
+
+
+def _hasher():
+    """The one hashing thread's executor, made on first use."""
+    if not _HASHER:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _HASHER.append(ThreadPoolExecutor(1, thread_name_prefix="afmpipe-sha256"))
+    return _HASHER[0]
+
+
 def _parse_and_hash(reader: Reader, path: Path, data: bytes, group, session):
-    """(parsed curves, sha256 of ``data``): the bytes read once, for both. Hashing in a second
-    thread while parsing was tried and made a 200 k-point file 1.6x slower (pandas' tokenizer and
-    the hash contend for the GIL and the cores): the hash costs ~5 % of the parse inline."""
-    return reader.parse(path, data, group, session=session), hashlib.sha256(data).hexdigest()
+    """(parsed curves, sha256 of ``data``): the bytes read once, for both; a large file's hash is
+    computed on a second thread while it is parsed (:data:`HASH_THREAD_BYTES`; one core: inline)."""
+    if len(data) < HASH_THREAD_BYTES or (os.cpu_count() or 1) < 2:
+        return reader.parse(path, data, group, session=session), hashlib.sha256(data).hexdigest()
+    sha = _hasher().submit(lambda: hashlib.sha256(data).hexdigest())
+    return reader.parse(path, data, group, session=session), sha.result()
 
 
 def read_curves(
