@@ -381,6 +381,13 @@ def jit_cost(log=print) -> dict[str, float]:
     return out
 
 
+def _timed_record(method: str, row: Mapping[str, Any], **timing: Any) -> dict[str, Any]:
+    """One timed row of the headline's JSON: its method and rtol, the timings, then the row's other
+    keys (errors, nfev, ...)."""
+    rest = {k: v for k, v in row.items() if k not in ("method", "rtol")}
+    return {"method": method, "rtol": row["rtol"], **timing, **rest}
+
+
 def headline(
     rows: list[dict[str, Any]],
     n_impacts: int = 10_000,
@@ -426,37 +433,19 @@ def headline(
             "delta": [float(axes["delta"][0]), float(axes["delta"][-1]), len(axes["delta"])],
             "liquid": list(axes["liquid"]),
         },  # fmt: skip
-        "baseline": {
-            "method": "solve_ivp(method='RK45') per impact over a plain-float RHS (impact.bench_baseline)",
-            "rtol": base["rtol"],
-            "seconds": base_s,
-            "seconds_measured": tm.base_wall,
-            "cpu_seconds": base_cpu_s,
-            "impacts_timed": int(loop_idx.size),
-            "extrapolated": extrapolated,
-            **{k: v for k, v in base.items() if k not in ("method", "rtol")},
-        },  # fmt: skip
-        "package_baseline": {
-            "method": "solve_ivp(method='RK45') per impact over impact.model.rhs (the reference path)",
-            "rtol": base["rtol"],
-            "seconds": pkg_s,
-            "seconds_measured": tm.package_wall,
-            "impacts_timed": int(pkg_idx.size),
-            "extrapolated": bool(pkg_idx.size < n),
-            **({k: v for k, v in pkg_row.items() if k not in ("method", "rtol")} if pkg_row else {}),
-        },  # fmt: skip
-        "fast": {
-            "method": "impact.batch (compiled Dormand-Prince 5(4), prange over impacts)",
-            "rtol": fast["rtol"],
-            "seconds": fast_s,
-            "seconds_repeats": tm.fast_wall,
-            "cpu_seconds": fast_cpu_s,
-            "threads": int(numba.get_num_threads()),
-            "single_thread_seconds": single_s,
-            "single_thread_repeats": tm.single_wall,
-            "impacts_timed": int(n),
-            **{k: v for k, v in fast.items() if k not in ("method", "rtol")},
-        },  # fmt: skip
+        "baseline": _timed_record(
+            "solve_ivp(method='RK45') per impact over a plain-float RHS (impact.bench_baseline)", base,
+            seconds=base_s, seconds_measured=tm.base_wall, cpu_seconds=base_cpu_s,
+            impacts_timed=int(loop_idx.size), extrapolated=extrapolated),
+        "package_baseline": _timed_record(
+            "solve_ivp(method='RK45') per impact over impact.model.rhs (the reference path)",
+            {**(pkg_row or {}), "rtol": base["rtol"]}, seconds=pkg_s, seconds_measured=tm.package_wall,
+            impacts_timed=int(pkg_idx.size), extrapolated=bool(pkg_idx.size < n)),
+        "fast": _timed_record(
+            "impact.batch (compiled Dormand-Prince 5(4), prange over impacts)", fast,
+            seconds=fast_s, seconds_repeats=tm.fast_wall, cpu_seconds=fast_cpu_s,
+            threads=int(numba.get_num_threads()), single_thread_seconds=single_s,
+            single_thread_repeats=tm.single_wall, impacts_timed=int(n)),
         "fast_vs_baseline_v3_max": agree,
         "outcomes_equal_fast_vs_baseline": bool(np.all(res_fast.outcome[pos] == res_base_outcome)),
         "outcomes_equal_fast_vs_package": bool(np.all(res_fast.outcome[pkg_idx] == package.outcome)),
