@@ -649,8 +649,6 @@ class BatchBackend:
                 t_out[j], status[j], nfev[j], nsteps[j], kind[j] = res
                 y_out[:, j], info[:, j] = yj, inf
                 hist.append((buf[: hn[0], 0].copy(), buf[: hn[0], 1:].T.copy()))
-            fired = status >= 0
-            status[fired] = position[status[fired]]
         elif 0 < n < SERIAL_BELOW:
             solve_columns_serial(t0s, y0, P, regime, float(rtol), atol, float(t_bound), steps, nf_int, t_out,
                                  y_out, status, nfev, nsteps, kind, info, on)  # fmt: skip

@@ -114,6 +114,22 @@ def test_backend_contract_step_limit_t_bound_and_history():
     assert abs(sol.y[0, 0]) < 1e-12
 
 
+def test_the_fired_event_is_named_by_the_callers_order_with_or_without_history():
+    """``status`` indexes the caller's list of events, in whatever order it gives them: the same event
+    with and without the history (the history path once mapped the index twice), and the one a
+    scipy backend names (another integrator)."""
+    s = Scene.make("M5")
+    y0 = initial_state(s.delta, -1.0).reshape(-1, 1)
+    p = stage_params(s.params(), 1)
+    p["regime"] = choose_regime(y0, p)
+    reordered = list(STAGE_EVENTS[1])[::-1]
+    kw = {"t_bound": 1.0, "rtol": 1e-8, "atol": 1e-14, "max_steps": 10_000}
+    be = BatchBackend()
+    fired = {h: be.solve(rhs, 0.0, y0, p, reordered, history=h, **kw).status[0] for h in (False, True)}
+    ref = solvers.get_backend("RK45").solve(rhs, 0.0, y0, p, reordered, **kw).status[0]
+    assert fired[False] == fired[True] == ref >= 0
+
+
 @pytest.mark.slow
 def test_afm_particle_on_a_water_film():
     # a hard case: the AFM colloidal probe (15.52 um) on a 100 nm water film: thousands of steps
