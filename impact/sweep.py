@@ -706,30 +706,26 @@ def _staged_to_store(
     import shutil
     from pathlib import Path
 
-    import netCDF4
-
-    from afmpipe.core.store import check_writable
+    from afmpipe.core.store import check_writable, small_chunk_cache
 
     path = Path(path)
     check_writable(path, overwrite=overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
     staging = path.parent / f".{path.name}.{name}.staging-{os.getpid()}"
-    cache = netCDF4.get_chunk_cache()
-    # netCDF-C gives every variable of an open file a 64 MB chunk cache by default, which keeps what is
-    # written; chunks here are written once
-    netCDF4.set_chunk_cache(size=STREAM_CHUNK_CACHE)
+    # netCDF-C's default chunk cache (64 MB a variable) would keep what is written; chunks here are
+    # written once
     try:
-        ds = sweep(base, staging=staging, **kwargs)
-        import dask
+        with small_chunk_cache(STREAM_CHUNK_CACHE):
+            ds = sweep(base, staging=staging, **kwargs)
+            import dask
 
-        try:
-            # one chunk at a time, in order: with threads, chunks read ahead pile up behind the file's lock
-            with dask.config.set(scheduler="synchronous"):
-                write_sweep(path, name, ds, parameters=parameters, overwrite=overwrite)
-        finally:
-            ds.close()
+            try:
+                # one chunk at a time, in order: with threads, chunks read ahead pile up behind the lock
+                with dask.config.set(scheduler="synchronous"):
+                    write_sweep(path, name, ds, parameters=parameters, overwrite=overwrite)
+            finally:
+                ds.close()
     finally:
-        netCDF4.set_chunk_cache(*cache)
         sink = _OPEN_STAGING.pop(str(staging), None)
         if sink is not None:
             sink.close()

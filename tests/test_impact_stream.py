@@ -59,24 +59,34 @@ def test_a_failing_sweep_leaves_the_previous_store_and_no_staging(tmp_path, monk
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.nc"]  # no staging, no lock file left
 
 
+def _big_sweep(store) -> str:
+    """Python code of a sweep into ``store`` long enough (40 000 impacts at rtol 1e-10) to be caught
+    streaming."""
+    return ("import numpy as np; from impact.sweep import sweep_to_store; from impact.scene import Scene; "
+            f"sweep_to_store({str(store)!r}, 'big', Scene(), rtol=1e-10, chunk=50, "
+            "v0=np.linspace(0.2, 3, 200), delta=np.geomspace(1e-5, 2e-3, 100), liquid=['M5', 'M50'])")
+
+
+def _wait_for_temporary_copy(proc, folder, timeout: float = 300) -> list:
+    """The store's temporary copy once the sweep ``proc`` streams into it (it must still be running)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        staged = list(folder.glob(".s.nc.*.tmp"))
+        if staged:
+            return staged
+        assert proc.poll() is None, "the sweep ended before it streamed"
+        time.sleep(0.2)
+    raise AssertionError(f"no temporary copy of the store after {timeout} s")
+
+
 def test_a_killed_sweep_leaves_the_previous_store_intact(tmp_path):
     store = tmp_path / "s.nc"
     sweep_to_store(store, "old", Scene(), rtol=1e-6, chunk=20, **AXES)
     before = _sha(store)
-    code = ("import numpy as np; from impact.sweep import sweep_to_store; from impact.scene import Scene; "
-            f"sweep_to_store({str(store)!r}, 'big', Scene(), rtol=1e-10, chunk=50, "
-            "v0=np.linspace(0.2, 3, 200), delta=np.geomspace(1e-5, 2e-3, 100), "
-            "liquid=['M5', 'M50'])")  # fmt: skip
-    proc = subprocess.Popen([sys.executable, "-c", code])
+    proc = subprocess.Popen([sys.executable, "-c", _big_sweep(store)])
     try:
-        deadline = time.monotonic() + 300
-        while time.monotonic() < deadline:  # kill it once it streams blocks into the store's temporary copy
-            staged = list(tmp_path.glob(".s.nc.*.tmp"))
-            if staged:
-                time.sleep(1.5)  # some blocks
-                break
-            assert proc.poll() is None, "the sweep ended before it could be killed"
-            time.sleep(0.2)
+        staged = _wait_for_temporary_copy(proc, tmp_path)  # kill it once it streams blocks into the copy
+        time.sleep(1.5)  # some blocks
         assert proc.poll() is None, "the sweep ended before it could be killed"
         os.kill(proc.pid, signal.SIGKILL)
     finally:
@@ -98,15 +108,9 @@ def test_the_store_is_locked_while_a_sweep_streams(tmp_path):
     store = tmp_path / "s.nc"
     sweep_to_store(store, "old", Scene(), rtol=1e-6, chunk=20, **AXES)
     before = _sha(store)
-    code = ("import numpy as np; from impact.sweep import sweep_to_store; from impact.scene import Scene; "
-            f"sweep_to_store({str(store)!r}, 'big', Scene(), rtol=1e-10, chunk=50, "
-            "v0=np.linspace(0.2, 3, 200), delta=np.geomspace(1e-5, 2e-3, 100), liquid=['M5', 'M50'])")
-    proc = subprocess.Popen([sys.executable, "-c", code])
+    proc = subprocess.Popen([sys.executable, "-c", _big_sweep(store)])
     try:
-        deadline = time.monotonic() + 300
-        while not list(tmp_path.glob(".s.nc.*.tmp")) and time.monotonic() < deadline:
-            assert proc.poll() is None, "the sweep ended before the test could write"
-            time.sleep(0.2)
+        _wait_for_temporary_copy(proc, tmp_path)
         with pytest.raises(StoreLockedError, match=str(proc.pid)):
             write_group(store, "/impact/other", xr.Dataset({"x": ("i", [1.0])}))
     finally:

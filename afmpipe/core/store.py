@@ -106,6 +106,7 @@ __all__ = [
     "write_group",
     "write_groups",
     "stream_group",
+    "small_chunk_cache",
     "GroupStream",
     "flat_regions",
     "STREAM_CHUNK_CACHE",
@@ -1192,7 +1193,7 @@ def stream_group(
     if missing:
         raise StoreError(f"streamed variables not in the group's Dataset: {', '.join(missing)}")
     prov = provenance(parameters, inputs)
-    with store_lock(path), _small_chunk_cache(chunk_cache):
+    with store_lock(path), small_chunk_cache(chunk_cache):
         # the other groups are copied from the open store a variable at a time, not loaded together
         root, nodes, backup, old = _nodes_to_write(path, {g: ds}, prov, (), {}, overwrite, lazy=True)
         conformed = nodes[g]
@@ -1230,7 +1231,7 @@ def stream_group(
 
 
 @contextlib.contextmanager
-def _small_chunk_cache(size: int) -> Iterator[None]:
+def small_chunk_cache(size: int) -> Iterator[None]:
     """netCDF-C's chunk cache for the files opened meanwhile set to ``size`` bytes a variable (its default,
     64 MB a variable, keeps every chunk a copy reads or writes until the file is closed), then restored."""
     import netCDF4
