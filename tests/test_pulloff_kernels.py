@@ -208,3 +208,22 @@ def test_no_setting_is_frozen_into_the_kernels():
     assert len(kernels) > 30
     for f in kernels:
         assert not names & set(f.py_func.__code__.co_names), f.__name__
+
+
+def test_a_curve_result_is_its_own_rows_when_others_are_unusable():
+    """Curves left out of the analysis (no retract) change nothing of the others' results: the
+    chunks, the approach's ends and the selection of usable rows line up (the path a force map with
+    a few broken curves takes)."""
+    from afmpipe.bench.pulloff import _force_map_arrays
+    from afmpipe.pulloff.core import pulloff_arrays
+
+    _, force, z, seg = _force_map_arrays(np.random.default_rng(3), 3000, 2048)
+    whole = pulloff_arrays(force, z, seg)
+    broken = [5, 1500, 2999]
+    seg_b = seg.copy()
+    seg_b[broken] = 0  # approach only: no retract
+    part = pulloff_arrays(force, z, seg_b)
+    keep = np.setdiff1d(np.arange(force.shape[0]), broken)
+    assert np.isnan(part["f_crit"][broken]).all()
+    for key, values in whole.items():
+        np.testing.assert_array_equal(part[key][keep], values[keep], err_msg=key)

@@ -981,7 +981,7 @@ def _line_end(v, ok, m, at, half):  # pragma: no cover - compiled
 
 @njit(**_JIT)
 def approach_means(y, z, first, n_app, width, m, m_max):  # pragma: no cover - compiled
-    """Per curve, the approach's ends (:func:`afmpipe.pulloff.segments.approach_ends`): the mean
+    """Per curve, the approach's ends (:func:`afmpipe.pulloff.segments.approach_rows`): the mean
     force and height of ``width`` samples at its start and at its middle (the far baseline's two
     points; valid samples only, NaN for none), and the line through its last ``m`` samples at the
     last one (force and height). Returns N x 6: far y, far z, mid y, mid z, end y, end z."""

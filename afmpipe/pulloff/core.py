@@ -173,13 +173,12 @@ def pulloff_arrays(
     if not ok.all():
         yr, zr = yr[sel], zr[sel]
     nret_sel = nret[sel]
-    rows_of = (lambda rows: rows) if ok.all() else (lambda rows: sel[rows])  # rows of y, z and plan
     from ._kernels import settings_vector
 
     P = settings_vector()  # read once per call: a changed setting changes this result
     def chunk(i: int) -> dict[str, np.ndarray]:  # chunks: the work arrays stay in the CPU cache
         rows = slice(i, i + CHUNK)  # the approach's ends too: a curve's result is its own rows'
-        full = rows_of(rows)
+        full = rows if isinstance(sel, slice) else sel[rows]  # the same curves' rows of y, z and plan
         app = approach_rows(y[full], z[full], plan.rows(full))
         return _core(yr[rows], zr[rows], b, nb, app, nret_sel[rows], method, event_fraction, event_sigma, P)
 

@@ -15,7 +15,7 @@ import numpy as np
 from ..curves import SEGMENTS
 from .settings import CONTACT_SAMPLES, MIN_APPROACH
 
-__all__ = ["retract_block", "Approach", "approach_ends", "contact_samples"]
+__all__ = ["retract_block", "Approach", "ApproachPlan", "approach_plan", "approach_rows", "contact_samples"]
 
 _RETRACT = SEGMENTS["retract"]
 _APPROACH = SEGMENTS["approach"]
@@ -151,9 +151,3 @@ def approach_rows(y: np.ndarray, z: np.ndarray, plan: ApproachPlan) -> Approach:
     slope = np.where(np.isfinite(slope), slope, 0.0)
     base = far_y + slope * (end_z - far_z)
     return Approach(plan.n, np.where(ok, end_y, np.nan), np.where(ok, base, np.nan))
-
-
-def approach_ends(y: np.ndarray, z: np.ndarray, seg: np.ndarray | None, block: int,
-                  first_retract: np.ndarray | None = None) -> Approach:
-    """:func:`approach_rows` of every curve (:func:`approach_plan` of ``seg``)."""
-    return approach_rows(y, z, approach_plan(seg, block, first_retract, y.shape[0]))
