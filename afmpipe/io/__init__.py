@@ -170,16 +170,14 @@ def pick_reader(path: str | os.PathLike[str], head: bytes, group=None) -> Reader
 #: (5 MB, ~9 ms of sha256) read in 35-51 ms instead of 42-56 ms. Smaller files are hashed inline:
 #: handing the work to a thread costs more than the hash of a few hundred kB.
 HASH_THREAD_BYTES = 1 << 20
-_HASHER: list = []  # the one hashing thread's executor, made on first use
 
 
+@functools.cache
 def _hasher():
     """The one hashing thread's executor, made on first use."""
-    if not _HASHER:
-        from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import ThreadPoolExecutor
 
-        _HASHER.append(ThreadPoolExecutor(1, thread_name_prefix="afmpipe-sha256"))
-    return _HASHER[0]
+    return ThreadPoolExecutor(1, thread_name_prefix="afmpipe-sha256")
 
 
 def _parse_and_hash(reader: Reader, path: Path, data: bytes, group, session):
