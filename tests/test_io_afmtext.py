@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from datetime import datetime, timedelta, timezone
 from types import SimpleNamespace
 
@@ -221,3 +222,42 @@ def test_a_large_file_hashed_beside_its_parse_is_its_sha256(tmp_path):
     bad.write_bytes(data[: len(data) // 2] + b"1.0 nonsense 2.0 3\n" + data[len(data) // 2:])
     with pytest.raises(FormatError):
         read_curves(bad)
+
+
+
+@pytest.mark.parametrize("engine", ["odd", "absent"])
+def test_read_columns_falls_back_to_public_pandas(monkeypatch, engine):
+    """read_columns uses pandas' parser engine directly; if a pandas release returns something else
+    from it (or has no such engine), the columns still come from the public reader, equal to
+    read_csv's, not from a reader the engine has already emptied."""
+    import pandas as pd
+
+    from afmpipe.io import _text
+
+    block = b"1 2.5 0\n3 4.5 2\n5 6.5 2\n"
+    real = pd.read_csv
+    want = real(io.BytesIO(block), sep=" ", header=None)
+
+    class Absent:  # an engine without read(); closing still reaches the real one
+        def __init__(self, inner):
+            self.inner = inner
+
+        def close(self):
+            self.inner.close()
+
+    class Odd(Absent):  # an engine whose read() consumes the block and returns another shape
+        def read(self, *a):
+            self.inner.read()
+            return "not the tuple of pandas 2"
+
+    def patched(*args, **kwargs):
+        reader = real(*args, **kwargs)
+        if kwargs.get("iterator"):
+            reader._engine = (Odd if engine == "odd" else Absent)(reader._engine)
+        return reader
+
+    monkeypatch.setattr(_text.pd, "read_csv", patched)
+    cols = _text.read_columns(block, sep=" ", header=None)
+    assert list(cols) == list(want.columns)
+    for c in want.columns:
+        np.testing.assert_array_equal(cols[c], want[c].to_numpy())

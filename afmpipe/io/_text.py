@@ -103,8 +103,8 @@ def read_columns(block: bytes, **options) -> dict:
     consolidation), which is most of the time of a small file. With ``iterator=True`` the CPU probe
     is skipped, and the reader's engine returns the parsed columns directly; the parse itself
     (tokenizer, type inference, ``comment``, ``names``, ``index_col=False``, its errors and
-    ``ParserWarning``) is the same code. Should a pandas release move the engine, the public
-    ``TextFileReader.read`` is used instead.
+    ``ParserWarning``) is the same code. Should a pandas release move the engine or change what it
+    returns, the block is parsed again by the public ``read_csv``.
 
     Raises
     ------
@@ -115,12 +115,16 @@ def read_columns(block: bytes, **options) -> dict:
         read = getattr(getattr(reader, "_engine", None), "read", None)
         if read is not None:
             try:
-                _, columns, data = read()
+                got = read()
             except StopIteration:  # nothing after an empty first read
                 return {}
-            if isinstance(data, dict) and all(c in data for c in columns):
-                return {c: data[c] for c in columns}
-        frame = reader.read()
+            # (index, columns, {name: array}) in pandas 2.x; any other shape, or no engine: a fresh
+            # public read (the engine may have consumed the block)
+            if isinstance(got, tuple) and len(got) == 3 and isinstance(got[2], dict):
+                columns, data = got[1], got[2]
+                if all(c in data for c in columns):
+                    return {c: data[c] for c in columns}
+    frame = pd.read_csv(io.BytesIO(block), engine="c", **options)
     return {c: frame[c].to_numpy() for c in frame.columns}
 
 
