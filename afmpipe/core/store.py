@@ -1090,15 +1090,6 @@ class GroupStream:
             for region, lo, hi in regions:
                 var[region] = values[lo:hi].reshape([s.stop - s.start for s in region])
 
-    def write_region(self, name: str, region: tuple[slice, ...], values: Any) -> None:
-        """Write ``values`` into ``variable[region]`` (a hyperslab)."""
-        if name not in self._vars:
-            raise StoreError(f"{name!r} is not a streamed variable of this group",
-                             hint=f"one of {', '.join(self._vars)}")
-        var = self._vars[name]
-        with _writing(self._path):
-            var[region] = values
-
 
 def _streamed_variable(nc_group: Any, name: str, var: Any, cache: int) -> Any:
     """Create variable ``name`` of a prepared, conformed Dataset in an open netCDF4 group, with the
